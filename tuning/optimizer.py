@@ -1,0 +1,466 @@
+"""Common interface of the gain optimisers: bounds, result type, population evaluation and a dispatcher.
+
+Every optimiser in this package (``pso``, ``de``, ``ga``) minimises a *population* cost function::
+
+    cost(X: ndarray of shape (n, dim)) -> ndarray of shape (n,)
+
+which evaluates a whole population at once (the closed loop runs the swarm as one compiled batch). When an
+``executor`` (any :class:`concurrent.futures.Executor`) or a ``map`` callable is given, the population is cut
+into contiguous chunks that are evaluated through ``executor.map`` / ``map`` (order preserved) and joined
+again, so the result does not depend on how it was spread. Non-finite costs (nan, +-inf) are replaced by
+``+inf`` (the worst cost), so a diverged simulation can never become the best particle.
+
+Iteration convention shared by all optimisers: one *iteration* is one evaluation of a population; the
+evaluation of the initial population is iteration 1. ``max_iter`` therefore bounds the number of population
+evaluations, ``history`` has one row per iteration, and for a fixed population size ``n``
+``n_evaluations == n * n_iterations`` (the GA does not re-evaluate its elites and counts fewer).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = [
+    "Bounds",
+    "CostFunction",
+    "History",
+    "OptimizeResult",
+    "Progress",
+    "PopulationEvaluator",
+    "METHODS",
+    "minimize",
+    "STOP_MAX_ITER",
+    "STOP_TARGET",
+    "STOP_STALL",
+    "STOP_CALLBACK",
+]
+
+STOP_MAX_ITER = "max_iter"
+STOP_TARGET = "target"
+STOP_STALL = "stall"
+STOP_CALLBACK = "callback"
+
+
+class CostFunction(Protocol):
+    """A population cost: ``cost(X)`` with ``X`` of shape ``(n, dim)`` returns costs of shape ``(n,)``."""
+
+    def __call__(self, X: np.ndarray, /) -> np.ndarray: ...
+
+
+MapFunction = Callable[[Callable[[np.ndarray], np.ndarray], Iterable[np.ndarray]], Iterable[np.ndarray]]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Box bounds of the search space.
+
+    Parameters
+    ----------
+    lo, hi : array_like of float, shape (dim,)
+        Lower and upper bounds; finite, with ``lo < hi`` in every dimension.
+    names : sequence of str, optional
+        One unique name per dimension (e.g. the gain names), used in messages and result files.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, a bound is not finite, ``lo >= hi`` somewhere, or the names do not match.
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    names: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        lo = np.array(self.lo, dtype=np.float64).reshape(-1)
+        hi = np.array(self.hi, dtype=np.float64).reshape(-1)
+        if lo.size == 0:
+            raise ValueError("Bounds: lo is empty; need at least one dimension")
+        if lo.shape != hi.shape:
+            raise ValueError(f"Bounds: lo has {lo.size} entries but hi has {hi.size}; they must match")
+        label = self._label
+        for k in range(lo.size):
+            if not (math.isfinite(lo[k]) and math.isfinite(hi[k])):
+                raise ValueError(
+                    f"Bounds: {label(k)} has non-finite bounds [{lo[k]}, {hi[k]}]; must be finite"
+                )
+            if not lo[k] < hi[k]:
+                raise ValueError(f"Bounds: {label(k)} has lo = {lo[k]} >= hi = {hi[k]}; need lo < hi")
+        if self.names is not None:
+            names = tuple(str(n) for n in self.names)
+            if len(names) != lo.size:
+                raise ValueError(
+                    f"Bounds: {len(names)} names given for {lo.size} dimensions; they must match"
+                )
+            if len(set(names)) != len(names):
+                raise ValueError(f"Bounds: names must be unique, got {names}")
+            object.__setattr__(self, "names", names)
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    def _label(self, k: int) -> str:
+        if self.names is not None and k < len(self.names):
+            return f"dimension {k} ({self.names[k]!s})"
+        return f"dimension {k}"
+
+    @property
+    def dim(self) -> int:
+        """Number of dimensions."""
+        return int(self.lo.size)
+
+    @property
+    def width(self) -> np.ndarray:
+        """``hi - lo`` per dimension."""
+        return self.hi - self.lo
+
+    @classmethod
+    def from_pairs(cls, pairs: Sequence[tuple[float, float]], names: Sequence[str] | None = None) -> Bounds:
+        """Build from ``[(lo_0, hi_0), (lo_1, hi_1), ...]`` (the scipy convention)."""
+        arr = np.asarray(pairs, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise ValueError(
+                f"Bounds.from_pairs: expected a sequence of (lo, hi) pairs, got shape {arr.shape}"
+            )
+        return cls(arr[:, 0], arr[:, 1], None if names is None else tuple(names))
+
+    def contains(self, X: np.ndarray) -> np.ndarray:
+        """Boolean mask per row of ``X`` (shape (n, dim)): True where ``lo <= x <= hi`` in every dimension."""
+        X = np.asarray(X, dtype=np.float64)
+        return np.all((X >= self.lo) & (X <= self.hi), axis=-1)
+
+    def check_points(self, X: np.ndarray, what: str) -> np.ndarray:
+        """Validate points of shape (m, dim) or (dim,) inside the bounds; return them as float64 (m, dim)."""
+        X = np.array(X, dtype=np.float64)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != self.dim:
+            raise ValueError(f"{what}: expected shape (m, {self.dim}), got {X.shape}")
+        for i, row in enumerate(X):
+            for k, v in enumerate(row):
+                if not (math.isfinite(v) and self.lo[k] <= v <= self.hi[k]):
+                    raise ValueError(
+                        f"{what}: row {i}, {self._label(k)} = {v} is outside the allowed range "
+                        f"[{self.lo[k]}, {self.hi[k]}]"
+                    )
+        return X
+
+
+@dataclass
+class History:
+    """Per-iteration record of a run (one row per population evaluation).
+
+    Attributes
+    ----------
+    best_cost : ndarray, shape (n_iterations,)
+        Best cost found so far, after each iteration (non-increasing).
+    mean_cost : ndarray, shape (n_iterations,)
+        Mean of the finite costs of the current population (nan if none is finite).
+    best_x : ndarray, shape (n_iterations, dim)
+        Best point found so far, after each iteration.
+    """
+
+    best_cost: np.ndarray
+    mean_cost: np.ndarray
+    best_x: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.best_cost.size)
+
+
+@dataclass
+class OptimizeResult:
+    """Outcome of one optimiser run.
+
+    Attributes
+    ----------
+    best_x : ndarray, shape (dim,)
+        Best point found.
+    best_cost : float
+        Its cost (``inf`` if no finite cost was ever seen).
+    n_evaluations : int
+        Number of single-point cost evaluations (rows passed to the cost function).
+    n_iterations : int
+        Number of population evaluations, the initial one included.
+    history : History
+        Per-iteration best cost, mean cost and best x.
+    stop_reason : str
+        ``"max_iter"``, ``"target"``, ``"stall"`` or ``"callback"``.
+    method : str
+        ``"pso"``, ``"de"`` or ``"ga"``.
+    seed : int or None
+        Seed of the run's ``numpy.random.Generator``.
+    options : dict
+        The resolved settings of the run (for provenance in result files).
+    """
+
+    best_x: np.ndarray
+    best_cost: float
+    n_evaluations: int
+    n_iterations: int
+    history: History
+    stop_reason: str
+    method: str
+    seed: int | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a progress callback receives after each iteration."""
+
+    iteration: int
+    max_iter: int
+    best_cost: float
+    mean_cost: float
+    best_x: np.ndarray
+    n_evaluations: int
+
+
+ProgressCallback = Callable[[Progress], bool | None]
+
+
+def _split(X: np.ndarray, n_chunks: int) -> list[np.ndarray]:
+    n_chunks = max(1, min(n_chunks, X.shape[0]))
+    return [c for c in np.array_split(X, n_chunks, axis=0) if c.shape[0] > 0]
+
+
+def _default_chunks(executor: Executor | None) -> int:
+    # ThreadPoolExecutor and ProcessPoolExecutor both keep their size in _max_workers; other executors
+    # (dask, mpi4py) get one chunk per CPU.
+    n = getattr(executor, "_max_workers", None)
+    return int(n) if isinstance(n, int) and n > 0 else (os.cpu_count() or 1)
+
+
+class PopulationEvaluator:
+    """Evaluates populations through a cost function, optionally spread over an executor or map.
+
+    Parameters
+    ----------
+    cost : CostFunction
+        Population cost function.
+    dim : int
+        Expected number of columns of ``X``.
+    executor : concurrent.futures.Executor, optional
+        Chunks are evaluated with ``executor.map(cost, chunks)``.
+    map : callable, optional
+        A ``map(func, iterable)`` replacement (e.g. ``multiprocessing.Pool.map`` or a dask client's map
+        followed by gather); used like ``executor.map``. Give at most one of ``executor`` and ``map``.
+    n_chunks : int, optional
+        Number of chunks a population is cut into when an executor or map is given (default: the
+        executor's worker count, else the CPU count). The result does not depend on it.
+    """
+
+    def __init__(
+        self,
+        cost: CostFunction,
+        dim: int,
+        *,
+        executor: Executor | None = None,
+        map: MapFunction | None = None,  # noqa: A002 - the brief's argument name
+        n_chunks: int | None = None,
+    ) -> None:
+        if not callable(cost):
+            raise ValueError(f"cost: expected a callable cost(X) -> costs, got {type(cost).__name__}")
+        if executor is not None and map is not None:
+            raise ValueError("executor and map: give at most one of them")
+        if executor is not None and not hasattr(executor, "map"):
+            raise ValueError(
+                f"executor: expected a concurrent.futures.Executor, got {type(executor).__name__}"
+            )
+        if map is not None and not callable(map):
+            raise ValueError(f"map: expected a callable map(func, iterable), got {type(map).__name__}")
+        if n_chunks is not None and (not isinstance(n_chunks, int | np.integer) or n_chunks < 1):
+            raise ValueError(f"n_chunks: expected an integer >= 1, got {n_chunks!r}")
+        self.cost = cost
+        self.dim = int(dim)
+        self.executor = executor
+        self.map = map
+        self.n_chunks = int(n_chunks) if n_chunks is not None else _default_chunks(executor)
+        self.n_evaluations = 0
+
+    def _mapper(self) -> Callable[..., Iterator[Any] | Iterable[Any]] | None:
+        if self.executor is not None:
+            return self.executor.map
+        return self.map
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """Return the costs of the rows of ``X`` (float64, non-finite replaced by +inf)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != self.dim:
+            raise ValueError(f"population: expected shape (n, {self.dim}), got {X.shape}")
+        n = X.shape[0]
+        mapper = self._mapper()
+        if mapper is None or n == 0:
+            parts = [self.cost(X)]
+            sizes = [n]
+        else:
+            chunks = _split(X, self.n_chunks)
+            parts = list(mapper(self.cost, chunks))
+            sizes = [c.shape[0] for c in chunks]
+        out = []
+        for part, size in zip(parts, sizes, strict=True):
+            c = np.asarray(part, dtype=np.float64).reshape(-1)
+            if c.size != size:
+                raise ValueError(f"cost: returned {c.size} values for a population of {size}; must match")
+            out.append(c)
+        costs = np.concatenate(out) if out else np.empty(0)
+        costs[~np.isfinite(costs)] = np.inf
+        self.n_evaluations += n
+        return costs
+
+
+class _Tracker:
+    """Shared bookkeeping: best-so-far, history, stop conditions and the progress callback."""
+
+    def __init__(
+        self,
+        dim: int,
+        max_iter: int,
+        *,
+        target: float | None,
+        stall_iter: int | None,
+        tol: float,
+        callback: ProgressCallback | None,
+    ) -> None:
+        check_int("max_iter", max_iter, 1)
+        if stall_iter is not None:
+            check_int("stall_iter", stall_iter, 1)
+        if target is not None and math.isnan(float(target)):
+            raise ValueError("target: must be a number or None, got nan")
+        if not (math.isfinite(tol) and tol >= 0.0):
+            raise ValueError(f"tol: expected a finite value >= 0, got {tol}")
+        if callback is not None and not callable(callback):
+            raise ValueError(f"callback: expected a callable, got {type(callback).__name__}")
+        self.max_iter = int(max_iter)
+        self.target = None if target is None else float(target)
+        self.stall_iter = stall_iter
+        self.tol = float(tol)
+        self.callback = callback
+        self.best_cost = math.inf
+        self.best_x = np.full(dim, np.nan)
+        self._best_cost: list[float] = []
+        self._mean_cost: list[float] = []
+        self._best_x: list[np.ndarray] = []
+        self._stall = 0
+        self._ref = math.inf  # best cost the stall counter measures improvement against
+
+    @property
+    def iteration(self) -> int:
+        return len(self._best_cost)
+
+    def offer(self, x: np.ndarray, c: float) -> None:
+        """Propose a candidate best point (kept if strictly better)."""
+        if c < self.best_cost:
+            self.best_cost = float(c)
+            self.best_x = np.array(x, dtype=np.float64)
+
+    def record(self, population_costs: np.ndarray, n_evaluations: int) -> str | None:
+        """Close an iteration; return a stop reason or None to continue."""
+        finite = population_costs[np.isfinite(population_costs)]
+        mean = float(finite.mean()) if finite.size else math.nan
+        self._best_cost.append(self.best_cost)
+        self._mean_cost.append(mean)
+        self._best_x.append(self.best_x.copy())
+        # The first iteration sets the reference; later ones count as stalled unless they improve by > tol.
+        if self.iteration > 1 and not (self._ref - self.best_cost > self.tol):
+            self._stall += 1
+        else:
+            self._stall = 0
+            self._ref = self.best_cost
+        asked = False
+        if self.callback is not None:
+            info = Progress(
+                self.iteration, self.max_iter, self.best_cost, mean, self.best_x.copy(), n_evaluations
+            )
+            asked = bool(self.callback(info))
+        if self.target is not None and self.best_cost <= self.target:
+            return STOP_TARGET
+        if asked:
+            return STOP_CALLBACK
+        if self.stall_iter is not None and self._stall >= self.stall_iter:
+            return STOP_STALL
+        if self.iteration >= self.max_iter:
+            return STOP_MAX_ITER
+        return None
+
+    def history(self, dim: int) -> History:
+        return History(
+            best_cost=np.array(self._best_cost, dtype=np.float64),
+            mean_cost=np.array(self._mean_cost, dtype=np.float64),
+            best_x=np.array(self._best_x, dtype=np.float64).reshape(-1, dim),
+        )
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """Validate an integer option ``>= minimum`` (bools rejected)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_choice(name: str, value: Any, allowed: Sequence[str]) -> str:
+    """Validate a string option against its allowed values."""
+    if value not in allowed:
+        raise ValueError(f"{name}: expected one of {list(allowed)}, got {value!r}")
+    return str(value)
+
+
+def as_bounds(bounds: Bounds | Sequence[tuple[float, float]]) -> Bounds:
+    """Accept a :class:`Bounds` or a scipy-style sequence of (lo, hi) pairs."""
+    return bounds if isinstance(bounds, Bounds) else Bounds.from_pairs(bounds)
+
+
+def make_rng(seed: int | None) -> np.random.Generator:
+    """The run's generator; ``seed`` must be None or a non-negative integer."""
+    if seed is not None:
+        check_int("seed", seed, 0)
+    return np.random.default_rng(seed)
+
+
+def _registry() -> dict[str, Callable[..., OptimizeResult]]:
+    # Imported lazily: the optimiser modules import this one.
+    from tuning.de import de
+    from tuning.ga import ga
+    from tuning.pso import pso
+
+    return {"pso": pso, "de": de, "ga": ga}
+
+
+METHODS: tuple[str, ...] = ("pso", "de", "ga")
+
+
+def minimize(
+    method: str,
+    cost: CostFunction,
+    bounds: Bounds | Sequence[tuple[float, float]],
+    **options: Any,
+) -> OptimizeResult:
+    """Minimise ``cost`` over ``bounds`` with the named optimiser.
+
+    Parameters
+    ----------
+    method : {"pso", "de", "ga"}
+        The optimiser: :func:`tuning.pso.pso`, :func:`tuning.de.de` or :func:`tuning.ga.ga`.
+    cost : CostFunction
+        Population cost ``cost(X (n, dim)) -> (n,)``.
+    bounds : Bounds or sequence of (lo, hi)
+        Search box.
+    **options
+        Passed to the optimiser (common ones: ``seed``, ``max_iter``, ``target``, ``stall_iter``, ``tol``,
+        ``init_positions``, ``executor``, ``map``, ``n_chunks``, ``callback``).
+
+    Returns
+    -------
+    OptimizeResult
+    """
+    check_choice("method", method, METHODS)
+    return _registry()[method](cost, bounds, **options)

@@ -1,0 +1,306 @@
+"""Particle swarm optimisation (our own: pyswarms is unmaintained and has known defects).
+
+Update rule (inertia form, Shi and Eberhart 1998), per particle i and dimension d, with fresh
+``r1, r2 ~ U(0, 1)`` per particle and dimension::
+
+    v <- w(k) v + c1 r1 (pbest_i - x_i) + c2 r2 (lbest_i - x_i)
+    v <- clip(v, -V_max, V_max)                       (V_max = vmax_frac * (hi - lo) per dimension)
+    x <- x + v, then the bounds are enforced ("reflect" or "clip")
+
+``lbest_i`` is the swarm's best point (``topology="gbest"``) or the best personal best among particle i and
+its ``ring_k`` neighbours on each side of a ring (``topology="ring"``, the lbest topology).
+
+Schedules of (w, c1, c2), see :func:`coefficients`:
+
+- ``"constriction"``: Clerc and Kennedy (2002) constriction, chi = 0.7298 with phi = 4.1, written in the
+  equivalent inertia form w = chi = 0.7298, c1 = c2 = chi * 2.05 = 1.49618.
+- ``"spso2011"``: the SPSO-2011 coefficients w = 1/(2 ln 2) ~ 0.7213, c1 = c2 = 0.5 + ln 2 ~ 1.1931 (only
+  the coefficients: the update is the one above, not SPSO-2011's hypersphere sampling or random topology).
+- ``"linear"``: w(k) = w_max - (w_max - w_min) k / max_iter for iteration k (default 0.9 -> 0.4, so
+  w(max_iter) = w_min), c1 = c2 = 2.0 unless given.
+- ``"constant"``: w, c1, c2 as given (defaults 0.7298, 1.49618, 1.49618).
+
+Reproducibility: all random numbers come from one ``numpy.random.Generator(seed)`` drawn in a fixed order,
+independent of how the cost evaluations are spread over an executor, so the same seed gives a bit-identical
+run with or without an executor (for a cost function that evaluates each row independently).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from concurrent.futures import Executor
+
+import numpy as np
+
+from tuning.optimizer import (
+    Bounds,
+    CostFunction,
+    MapFunction,
+    OptimizeResult,
+    PopulationEvaluator,
+    ProgressCallback,
+    _Tracker,
+    as_bounds,
+    check_choice,
+    check_int,
+    make_rng,
+)
+
+__all__ = ["pso", "coefficients", "SCHEDULES", "TOPOLOGIES", "BOUNDARIES", "reflect", "clip"]
+
+SCHEDULES = ("constriction", "spso2011", "linear", "constant")
+TOPOLOGIES = ("gbest", "ring")
+BOUNDARIES = ("reflect", "clip")
+
+CONSTRICTION_W = 0.7298
+CONSTRICTION_C = 1.49618
+SPSO2011_W = 1.0 / (2.0 * math.log(2.0))
+SPSO2011_C = 0.5 + math.log(2.0)
+
+
+def coefficients(
+    schedule: str,
+    iteration: int,
+    max_iter: int,
+    *,
+    w: float | None = None,
+    c1: float | None = None,
+    c2: float | None = None,
+    w_max: float = 0.9,
+    w_min: float = 0.4,
+) -> tuple[float, float, float]:
+    """Return (w, c1, c2) used for the velocity update that produces iteration ``iteration``.
+
+    Parameters
+    ----------
+    schedule : {"constriction", "spso2011", "linear", "constant"}
+        See the module docstring.
+    iteration : int
+        Iteration index k, 1 <= k <= max_iter (iteration 1 is the initial swarm, so updates use k >= 2).
+    max_iter : int
+        Iteration budget.
+    w, c1, c2 : float, optional
+        Only for ``"constant"`` (all three) and ``"linear"`` (c1, c2); the fixed schedules reject them.
+    w_max, w_min : float
+        End points of the ``"linear"`` schedule.
+
+    Returns
+    -------
+    tuple of float
+        (w, c1, c2).
+    """
+    check_choice("schedule", schedule, SCHEDULES)
+    check_int("max_iter", max_iter, 1)
+    check_int("iteration", iteration, 0)
+    if schedule in ("constriction", "spso2011"):
+        given = [n for n, v in (("w", w), ("c1", c1), ("c2", c2)) if v is not None]
+        if given:
+            raise ValueError(
+                f"{given[0]}: the {schedule!r} schedule fixes w, c1, c2; use schedule='constant' to set them"
+            )
+        if schedule == "constriction":
+            return CONSTRICTION_W, CONSTRICTION_C, CONSTRICTION_C
+        return SPSO2011_W, SPSO2011_C, SPSO2011_C
+    if schedule == "linear":
+        if w is not None:
+            raise ValueError("w: the 'linear' schedule takes w_max and w_min, not w")
+        for name, v in (("w_max", w_max), ("w_min", w_min)):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: expected a finite value, got {v}")
+        wk = w_max - (w_max - w_min) * min(iteration, max_iter) / max_iter
+        return wk, _coef("c1", c1, 2.0), _coef("c2", c2, 2.0)
+    if w is not None and not math.isfinite(w):
+        raise ValueError(f"w: expected a finite value, got {w}")
+    return (
+        CONSTRICTION_W if w is None else float(w),
+        _coef("c1", c1, CONSTRICTION_C),
+        _coef("c2", c2, CONSTRICTION_C),
+    )
+
+
+def _coef(name: str, value: float | None, default: float) -> float:
+    if value is None:
+        return default
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name}: expected a finite value >= 0, got {value}")
+    return float(value)
+
+
+def reflect(X: np.ndarray, V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Fold out-of-bounds components back into [lo, hi] by mirror reflection, in place.
+
+    A component that crossed a wall an odd number of times has its velocity reversed (it now moves the
+    other way); any overshoot size is handled (folding with period 2 (hi - lo)).
+    """
+    out = (X < lo) | (X > hi)
+    if not out.any():
+        return
+    width = np.broadcast_to(hi - lo, X.shape)
+    t = X - lo
+    k = np.floor(t / width)
+    y = t - k * width
+    odd = (k % 2) != 0
+    y = np.where(odd, width - y, y)
+    X[out] = (lo + y)[out]
+    V[out & odd] = -V[out & odd]
+    np.clip(X, lo, hi, out=X)  # guard against rounding in lo + y
+
+
+def clip(X: np.ndarray, V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Clip out-of-bounds components to the nearest wall and zero their velocity, in place."""
+    out = (X < lo) | (X > hi)
+    np.clip(X, lo, hi, out=X)
+    V[out] = 0.0
+
+
+_BOUNDARY = {"reflect": reflect, "clip": clip}
+
+
+def _neighbourhood_best(P: np.ndarray, Pc: np.ndarray, topology: str, ring_k: int) -> np.ndarray:
+    if topology == "gbest":
+        return np.broadcast_to(P[int(np.argmin(Pc))], P.shape)
+    n = Pc.size
+    offsets = [0] + [s * j for j in range(1, ring_k + 1) for s in (-1, 1)]
+    idx = (np.arange(n)[None, :] + np.array(offsets)[:, None]) % n  # (n_offsets, n)
+    best = idx[np.argmin(Pc[idx], axis=0), np.arange(n)]
+    return P[best]
+
+
+def pso(
+    cost: CostFunction,
+    bounds: Bounds | Sequence[tuple[float, float]],
+    *,
+    n_particles: int = 40,
+    max_iter: int = 1000,
+    seed: int | None = None,
+    schedule: str = "constriction",
+    w: float | None = None,
+    c1: float | None = None,
+    c2: float | None = None,
+    w_max: float = 0.9,
+    w_min: float = 0.4,
+    topology: str = "gbest",
+    ring_k: int = 1,
+    vmax_frac: float | None = 0.5,
+    boundary: str = "reflect",
+    target: float | None = None,
+    stall_iter: int | None = None,
+    tol: float = 0.0,
+    init_positions: np.ndarray | None = None,
+    executor: Executor | None = None,
+    map: MapFunction | None = None,  # noqa: A002
+    n_chunks: int | None = None,
+    callback: ProgressCallback | None = None,
+) -> OptimizeResult:
+    """Minimise a population cost with particle swarm optimisation.
+
+    Parameters
+    ----------
+    cost : CostFunction
+        ``cost(X (n, dim)) -> (n,)``; non-finite costs count as +inf.
+    bounds : Bounds or sequence of (lo, hi)
+        Search box; the initial swarm is uniform in it and particles never leave it.
+    n_particles : int
+        Swarm size (>= 2).
+    max_iter : int
+        Iteration budget (population evaluations, the initial swarm being iteration 1).
+    seed : int, optional
+        Seed of the ``numpy.random.Generator``; same seed, same run, bit for bit.
+    schedule, w, c1, c2, w_max, w_min
+        Coefficient schedule, see :func:`coefficients`.
+    topology : {"gbest", "ring"}
+        Global best, or lbest on a ring with ``ring_k`` neighbours on each side.
+    vmax_frac : float or None
+        Velocity clamp ``V_max = vmax_frac * (hi - lo)`` per dimension, 0 < vmax_frac <= 1; None: no clamp.
+    boundary : {"reflect", "clip"}
+        Mirror back into the box (velocity reversed), or clip to the wall with the clipped velocity zeroed.
+    target : float, optional
+        Stop as soon as the best cost is <= target.
+    stall_iter : int, optional
+        Stop when the best cost has not improved by more than ``tol`` for ``stall_iter`` iterations.
+    tol : float
+        Improvement threshold of the stall test.
+    init_positions : array_like, shape (m, dim), optional
+        Positions of the first m <= n_particles particles (e.g. the starting gains); must lie in the bounds.
+    executor, map, n_chunks
+        Spread each population evaluation, see :class:`tuning.optimizer.PopulationEvaluator`.
+    callback : callable, optional
+        Called with a :class:`tuning.optimizer.Progress` after each iteration; returning True stops the run.
+
+    Returns
+    -------
+    OptimizeResult
+    """
+    b = as_bounds(bounds)
+    dim = b.dim
+    n = check_int("n_particles", n_particles, 2)
+    check_choice("topology", topology, TOPOLOGIES)
+    check_choice("boundary", boundary, BOUNDARIES)
+    check_int("ring_k", ring_k, 1)
+    if topology == "ring" and 2 * ring_k + 1 > n:
+        raise ValueError(
+            f"ring_k: {ring_k} neighbours per side need at least {2 * ring_k + 1} particles, got {n}"
+        )
+    if vmax_frac is not None and not (math.isfinite(vmax_frac) and 0.0 < vmax_frac <= 1.0):
+        raise ValueError(f"vmax_frac: expected 0 < vmax_frac <= 1 or None, got {vmax_frac}")
+    coef_kw = dict(w=w, c1=c1, c2=c2, w_max=w_max, w_min=w_min)
+    coefficients(schedule, 1, max_iter, **coef_kw)  # validate the schedule options up front
+    init = None
+    if init_positions is not None:
+        init = b.check_points(init_positions, "init_positions")
+        if init.shape[0] > n:
+            raise ValueError(f"init_positions: {init.shape[0]} rows for {n} particles; at most n_particles")
+    tracker = _Tracker(dim, max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback)
+    evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
+    rng = make_rng(seed)
+    lo, hi = b.lo, b.hi
+    vmax = None if vmax_frac is None else vmax_frac * b.width
+    enforce = _BOUNDARY[boundary]
+
+    # Draw everything in a fixed order so the stream does not depend on init_positions.
+    X = rng.uniform(lo, hi, size=(n, dim))
+    if init is not None:
+        X[: init.shape[0]] = init
+    V = rng.uniform(lo - X, hi - X)
+    if vmax is not None:
+        np.clip(V, -vmax, vmax, out=V)
+    costs = evaluate(X)
+    P, Pc = X.copy(), costs.copy()
+    i = int(np.argmin(Pc))
+    tracker.offer(P[i], Pc[i])
+    stop = tracker.record(costs, evaluate.n_evaluations)
+    while stop is None:
+        wk, c1k, c2k = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
+        L = _neighbourhood_best(P, Pc, topology, ring_k)
+        r1 = rng.random((n, dim))
+        r2 = rng.random((n, dim))
+        V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
+        if vmax is not None:
+            np.clip(V, -vmax, vmax, out=V)
+        X = X + V
+        enforce(X, V, lo, hi)
+        costs = evaluate(X)
+        better = costs < Pc
+        P[better] = X[better]
+        Pc[better] = costs[better]
+        i = int(np.argmin(Pc))
+        tracker.offer(P[i], Pc[i])
+        stop = tracker.record(costs, evaluate.n_evaluations)
+
+    options = dict(
+        n_particles=n, max_iter=max_iter, schedule=schedule, topology=topology, ring_k=ring_k,
+        vmax_frac=vmax_frac, boundary=boundary, target=target, stall_iter=stall_iter, tol=tol,
+        **{k: v for k, v in coef_kw.items() if v is not None},
+    )  # fmt: skip
+    return OptimizeResult(
+        best_x=tracker.best_x,
+        best_cost=tracker.best_cost,
+        n_evaluations=evaluate.n_evaluations,
+        n_iterations=tracker.iteration,
+        history=tracker.history(dim),
+        stop_reason=stop,
+        method="pso",
+        seed=seed,
+        options=options,
+    )
