@@ -1,0 +1,20 @@
+/* Undefine the arithmetic macro set so that the next *_impl.h inclusion can use another one. */
+#undef A_SFX
+#undef A_REG
+#undef A_STO
+#undef A_LOAD
+#undef A_STORE
+#undef A_ADD
+#undef A_SUB
+#undef A_ADDS
+#undef A_SUBS
+#undef A_MPY
+#undef A_RMPY
+#undef A_SMPY
+#undef A_RSMPY
+#undef A_DIV
+#undef A_SAT
+#undef A_NEG
+#undef A_FROM_F32
+#undef A_TO_F32
+#undef A_RESCALE
