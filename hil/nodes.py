@@ -1,0 +1,268 @@
+"""The two CAN nodes of the HIL loop: the firmware (DSP board) and the plant (arm + drivers).
+
+Each node owns one python-can bus and talks only through frames of ``hil/dsptwin.dbc``. One control period
+``k`` is, as in the direct loop (:mod:`hil.loop`)::
+
+    plant.send_counts(k)   ENCODER frame with the counts after plant step k-1 (0 at power-up)
+    firmware.step(k)       wait for that frame, ISR(counts, rx_ok), PWM frame (+ STATUS at 10 Hz / on change)
+    plant.step(k)          wait for the PWM frame of period k, apply it, plant step -> counts
+
+With ``sync=True`` (both nodes count the same periods: lockstep, or both in one process) a frame whose
+rolling counter is not the current period's is ``late`` and ignored; with ``sync=False`` (a node paced by
+its own clock) only repeated and stale counters are rejected.
+
+When no valid ENCODER frame arrived in a period, the firmware ISR runs with ``rx_ok=False`` and the last
+counts (its watchdog latches the safe state after too many such periods, see ``firmware.isr``); when no
+valid PWM frame arrived, the plant holds the last command, and after ``cmd_timeout_ticks`` periods
+without one it disables the driver (bridge off) until commands come back.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import can
+import numpy as np
+from firmware.isr import request_fault_clear, status
+from firmware.registry import Firmware
+
+from hil.faults import SensorFaults
+from hil.protocol import (
+    CLEAR_FAULT_ID,
+    CLEAR_KEY,
+    ENCODER_ID,
+    PWM_ID,
+    STATUS_ID,
+    FrameCodec,
+    Receiver,
+    load_database,
+    to_s24,
+    unwrap_s24,
+)
+from plant.robot import S_Q1, S_Q2, PlantParams, initial_state, pack, plant_step
+
+_U32 = 0xFFFFFFFF
+
+
+def _poll(bus: can.BusABC, rx: Receiver, timeout: float, want: int, expected: int | None,
+          on_other: Callable[[int, dict], None]) -> dict | None:
+    """Read frames until a valid one of ID ``want`` (returned) or until ``timeout`` s passed (None).
+
+    Valid frames of other accepted IDs go to ``on_other(frame_id, values)``; the rest is counted by ``rx``.
+    """
+    deadline = None
+    remaining = timeout
+    while True:
+        msg = bus.recv(remaining)
+        if msg is None:
+            return None
+        fid = msg.arbitration_id
+        values = rx.check(msg, expected if fid == want else None)
+        if values is not None:
+            if fid == want:
+                return values
+            on_other(fid, values)
+        if timeout > 0:
+            now = time.perf_counter()
+            if deadline is None:
+                deadline = now + timeout
+            remaining = deadline - now
+            if remaining <= 0:
+                remaining = 0.0
+
+
+class FirmwareNode:
+    """The DSP board: ISR on received ENCODER frames, PWM frames out, STATUS heartbeat, CLEAR_FAULT in.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        Its bus.
+    fw : Firmware
+        The firmware build.
+    gains : ndarray, optional
+        SI gains (default ``fw.default_gains``).
+    n_record : int
+        Periods to record (``dbg`` and ``pwm`` per period); 0 records nothing.
+    status_period_ticks : int
+        Heartbeat period in control periods (100 = 10 Hz at 1 kHz); STATUS is also sent on every change.
+    dt : float
+        Control period (s), for event times.
+    """
+
+    def __init__(self, bus: can.BusABC, fw: Firmware, gains: np.ndarray | None = None, n_record: int = 0,
+                 status_period_ticks: int = 100, dt: float = 1e-3) -> None:
+        if not (isinstance(status_period_ticks, int) and status_period_ticks >= 1):
+            raise ValueError(f"status_period_ticks = {status_period_ticks!r}: must be an integer >= 1")
+        db = load_database()
+        self.bus, self.fw, self.dt = bus, fw, dt
+        self.isr = fw.isr
+        self.gains = fw.encode_gains(fw.default_gains if gains is None else np.asarray(gains, np.float64))
+        self.sys_state, self.ctrl_state = fw.new_state()
+        self.pwm = np.zeros(4, np.int64)
+        self.dbg = np.zeros(8, np.float32)
+        self.rx = Receiver(db, accept=("ENCODER", "CLEAR_FAULT"), ignore=("PWM", "STATUS"))
+        self.tx_pwm = FrameCodec(db.get_message_by_frame_id(PWM_ID))
+        self.tx_status = FrameCodec(db.get_message_by_frame_id(STATUS_ID))
+        self.status_period = status_period_ticks
+        self.count1 = 0  # unbounded counts extended from the 24-bit frame values
+        self.count2 = 0
+        self.sent = {"PWM": 0, "STATUS": 0}
+        self.missed = 0
+        self.clears = 0
+        self.events: list[dict] = []
+        self._last_status: tuple[int, int, int] | None = None
+        self.record_dbg = np.zeros((n_record, 8), np.float32)
+        self.record_pwm = np.zeros((n_record, 4), np.int64)
+        self.ticks = 0
+
+    def _on_other(self, fid: int, values: dict) -> None:
+        if fid == CLEAR_FAULT_ID:
+            if values["Key"] == CLEAR_KEY:
+                request_fault_clear(self.sys_state)
+                self.clears += 1
+            else:
+                self.rx.reject("CLEAR_FAULT", "range")
+
+    def send_status(self) -> None:
+        """Send a STATUS frame now."""
+        st, flags, overruns = status(self.sys_state)
+        self.bus.send(self.tx_status.encode(State=int(st) & 0xFF, FaultFlags=int(flags) & 0xFF,
+                                            Overruns=min(int(overruns), 0xFFFF)))
+        self.sent["STATUS"] += 1
+
+    def step(self, k: int, timeout: float = 0.0, sync: bool = True) -> bool:
+        """Run control period ``k``; returns whether a valid ENCODER frame arrived (``rx_ok``).
+
+        Parameters
+        ----------
+        k : int
+            Period index (its low 4 bits are the expected ENCODER counter when ``sync``).
+        timeout : float
+            Seconds to wait for the ENCODER frame.
+        sync : bool
+            Require the frame of period ``k``.
+        """
+        self.rx.tick = k
+        values = _poll(self.bus, self.rx, timeout, ENCODER_ID, k if sync else None, self._on_other)
+        ok = values is not None
+        if ok:
+            self.count1 = unwrap_s24(self.count1, values["Count1"])
+            self.count2 = unwrap_s24(self.count2, values["Count2"])
+        else:
+            self.missed += 1
+        pwm, dbg = self.pwm, self.dbg
+        self.isr(self.sys_state, self.ctrl_state, self.gains, self.count1 & _U32, self.count2 & _U32, ok, pwm,
+                 dbg)
+        st = status(self.sys_state)
+        st = (int(st[0]), int(st[1]), int(st[2]))
+        faulted = st[1] != 0
+        self.bus.send(self.tx_pwm.encode(counter=k, Cmp1=int(pwm[0]), Dir1=int(pwm[1]), Cmp2=int(pwm[2]),
+                                         Dir2=int(pwm[3]), Enable=0 if faulted else 1))
+        self.sent["PWM"] += 1
+        last = self._last_status
+        if last is None or st[:2] != last[:2] or k % self.status_period == 0:
+            if last is not None and (st[1] != 0) != (last[1] != 0):
+                self.events.append({"t": k * self.dt, "tick": k, "event": "latched" if faulted else "cleared",
+                                    "fault_flags": st[1]})
+            self._last_status = st
+            self.send_status()
+        if k < self.record_dbg.shape[0]:
+            self.record_dbg[k] = dbg
+            self.record_pwm[k] = pwm
+        self.ticks += 1
+        return ok
+
+
+class PlantNode:
+    """The arm and its drivers: ENCODER frames out, PWM frames in, driver disabled on command timeout.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        Its bus.
+    params : PlantParams
+        The plant.
+    tbprd : int
+        ePWM period of the firmware (duty = Cmp / TBPRD).
+    n_record : int
+        Periods to record (true joint angles and counts per period).
+    cmd_timeout_ticks : int
+        Periods without a valid PWM frame before the driver is disabled.
+    sensor_faults : SensorFaults, optional
+        Encoder faults applied before sending.
+    """
+
+    def __init__(self, bus: can.BusABC, params: PlantParams, tbprd: int, n_record: int = 0,
+                 cmd_timeout_ticks: int = 20, sensor_faults: SensorFaults | None = None) -> None:
+        if not (isinstance(tbprd, int | np.integer) and 1 <= tbprd <= 0xFFFF):
+            raise ValueError(f"tbprd = {tbprd!r}: must be an integer in 1..65535")
+        if not (isinstance(cmd_timeout_ticks, int) and cmd_timeout_ticks >= 1):
+            raise ValueError(f"cmd_timeout_ticks = {cmd_timeout_ticks!r}: must be an integer >= 1")
+        db = load_database()
+        self.bus, self.params, self.dt = bus, params, params.dt
+        self.tbprd = int(tbprd)
+        self.inv_tbprd = 1.0 / self.tbprd  # the direct loop multiplies by 1/TBPRD: same bits
+        self.state = initial_state(params)
+        self.pcoef = pack(params)
+        self.counts = np.zeros(2, np.int64)
+        self.rx = Receiver(db, accept=("PWM", "STATUS"), ignore=("ENCODER", "CLEAR_FAULT"))
+        self.tx_enc = FrameCodec(db.get_message_by_frame_id(ENCODER_ID))
+        self.sensor_faults = sensor_faults
+        self.cmd_timeout = cmd_timeout_ticks
+        self.duty1 = self.duty2 = 0.0
+        self.dir1 = self.dir2 = 0
+        self.enable = False  # no command yet
+        self.last_cmd_tick = -1
+        self.timed_out = False
+        self.sent = {"ENCODER": 0}
+        self.events: list[dict] = []
+        self.status_log: list[tuple[int, int, int, int]] = []  # (tick, state, fault_flags, overruns)
+        self.record_q = np.zeros((n_record, 2), np.float64)
+        self.record_counts = np.zeros((n_record, 2), np.int64)
+        self.record_enable = np.zeros(n_record, np.bool_)
+        self._k = 0
+
+    def _on_other(self, fid: int, values: dict) -> None:
+        if fid == STATUS_ID:
+            self.status_log.append((self._k, values["State"], values["FaultFlags"], values["Overruns"]))
+
+    def send_counts(self, k: int) -> None:
+        """Send the ENCODER frame of period ``k`` (counts after step ``k - 1``) and record the true angles."""
+        c = self.counts if self.sensor_faults is None else self.sensor_faults.apply(k * self.dt, self.counts)
+        self.bus.send(self.tx_enc.encode(counter=k, Count1=to_s24(c[0]), Count2=to_s24(c[1])))
+        self.sent["ENCODER"] += 1
+        if k < self.record_q.shape[0]:
+            self.record_q[k, 0] = self.state[S_Q1]
+            self.record_q[k, 1] = self.state[S_Q2]
+            self.record_counts[k] = self.counts
+
+    def step(self, k: int, timeout: float = 0.0, sync: bool = True) -> bool:
+        """Wait for the PWM frame of period ``k``, apply it (or hold / time out) and step the plant.
+
+        Returns whether a valid command arrived.
+        """
+        self._k = k
+        self.rx.tick = k
+        values = _poll(self.bus, self.rx, timeout, PWM_ID, k if sync else None, self._on_other)
+        if values is not None and (values["Cmp1"] > self.tbprd or values["Cmp2"] > self.tbprd):
+            self.rx.reject("PWM", "range")
+            values = None
+        if values is not None:
+            self.duty1 = values["Cmp1"] * self.inv_tbprd
+            self.duty2 = values["Cmp2"] * self.inv_tbprd
+            self.dir1, self.dir2 = values["Dir1"], values["Dir2"]
+            self.enable = values["Enable"] == 1
+            self.last_cmd_tick = k
+            if self.timed_out:
+                self.timed_out = False
+                self.events.append({"t": k * self.dt, "tick": k, "event": "command_restored"})
+        elif not self.timed_out and k - self.last_cmd_tick > self.cmd_timeout:
+            self.timed_out = True
+            self.events.append({"t": k * self.dt, "tick": k, "event": "command_timeout"})
+        enable = self.enable and not self.timed_out
+        if k < self.record_enable.shape[0]:
+            self.record_enable[k] = enable
+        plant_step(self.state, self.pcoef, self.duty1, self.dir1, self.duty2, self.dir2, enable, self.counts)
+        return values is not None
