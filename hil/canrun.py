@@ -1,0 +1,439 @@
+"""Running the HIL loop over CAN: both nodes in one process (:func:`run_can`) or one node per process
+(:func:`run_node`), over any python-can bus, lockstep or real time, with faults and frame logging.
+
+In one process three buses are opened on the same channel: the firmware's, the plant's and the host's
+(it sends CLEAR_FAULT commands and sees every frame on the bus, like candump: it feeds the log and the
+measured bus load). Faults wrap the firmware's and/or the plant's bus, so the host sees what really is on the
+bus. ``python -m hil.canrun firmware|plant ...`` runs one node (used by the two-process tests; the ``dsptwin``
+CLI wraps the same functions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+from firmware.registry import Firmware, make_firmware
+
+from hil.bus import open_bus, resolve
+from hil.busload import bus_load, measured_load, protocol_frames
+from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
+from hil.loop import Trace
+from hil.nodes import FirmwareNode, PlantNode
+from hil.pacing import Lockstep, Realtime
+from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, load_database
+from plant.robot import PlantParams
+
+MODES = ("lockstep", "realtime")
+ROLES = ("firmware", "plant")
+
+
+@dataclass
+class CanRun:
+    """Result of a CAN run: the JSON-able summary and the recorded trace (None for a firmware-only node)."""
+
+    summary: dict
+    trace: Trace | None = None
+    counts: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _n_ticks(seconds: float, dt: float) -> int:
+    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
+        raise ValueError(f"seconds = {seconds!r}: must be in (0, 3600]")
+    return int(round(seconds / dt))
+
+
+def _ticks(ms: float, dt: float) -> int:
+    if not (math.isfinite(ms) and ms > 0):
+        raise ValueError(f"cmd_timeout_ms = {ms!r}: must be a finite number > 0 ms")
+    return max(1, int(round(ms * 1e-3 / dt)))
+
+
+def _check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ValueError(f"mode = {mode!r}: allowed {MODES}")
+
+
+def _trace(fwn: FirmwareNode | None, pln: PlantNode | None, ticks: int, dt: float) -> Trace | None:
+    if fwn is None or pln is None:
+        return None
+    dbg = fwn.record_dbg[:ticks].astype(np.float64)
+    return Trace(t=np.arange(ticks) * dt, q_des=dbg[:, 0:2].copy(), q_true=pln.record_q[:ticks].copy(),
+                 q_meas=dbg[:, 2:4].copy(), volts=dbg[:, 4:6].copy(), fault=dbg[:, 6].astype(np.int64))
+
+
+def _rx_timeout(iface: str, mode: str, rx_timeout_s: float | None, dt: float) -> float:
+    if rx_timeout_s is not None:
+        if not (math.isfinite(rx_timeout_s) and rx_timeout_s >= 0):
+            raise ValueError(f"rx_timeout_s = {rx_timeout_s!r}: must be a finite number >= 0 s")
+        return rx_timeout_s
+    if iface == "virtual":
+        return 0.0  # python-can's virtual bus delivers synchronously within the process
+    return 0.05 if mode == "lockstep" else 0.4 * dt
+
+
+def _wrap(bus: can.BusABC, faults: FaultConfig | None, windows: Sequence[Window],
+          seed: np.random.SeedSequence, clock: Callable[[], float]) -> can.BusABC:
+    if faults is None and not windows:
+        return bus
+    return FaultyBus(bus, faults, windows, seed=seed, clock=clock)
+
+
+class _Host:
+    """The observer on the bus: logs every frame, counts frames per ID and DLC, sends CLEAR_FAULT."""
+
+    def __init__(self, bus: can.BusABC, log: str | Path | None) -> None:
+        self.bus = bus
+        self.writer = can.Logger(str(log)) if log is not None else None
+        self.by_id: dict[int, int] = {}
+        self.by_dlc: dict[int, int] = {}
+        self.clear = FrameCodec(load_database().get_message_by_frame_id(CLEAR_FAULT_ID))
+        self.clears_sent = 0
+
+    def drain(self, t: float, timeout: float = 0.0) -> None:
+        bus, writer = self.bus, self.writer
+        while (msg := bus.recv(timeout)) is not None:
+            fid = msg.arbitration_id
+            self.by_id[fid] = self.by_id.get(fid, 0) + 1
+            self.by_dlc[msg.dlc] = self.by_dlc.get(msg.dlc, 0) + 1
+            if writer is not None:
+                msg.timestamp = t
+                writer(msg)
+
+    def send_clear(self, t: float) -> None:
+        msg = self.clear.encode(Key=CLEAR_KEY)
+        self.bus.send(msg)
+        self.clears_sent += 1
+        self.by_id[CLEAR_FAULT_ID] = self.by_id.get(CLEAR_FAULT_ID, 0) + 1
+        self.by_dlc[msg.dlc] = self.by_dlc.get(msg.dlc, 0) + 1
+        if self.writer is not None:
+            msg.timestamp = t
+            self.writer(msg)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.stop()
+
+
+def _frames_summary(sent: dict, rx: Mapping[str, dict], faulty: Mapping[str, can.BusABC]) -> dict:
+    return {
+        "sent": sent,
+        "received": {node: stats for node, stats in rx.items()},
+        "faults": {node: b.summary() for node, b in faulty.items() if isinstance(b, FaultyBus)},
+    }
+
+
+def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantParams | None = None,
+            seconds: float = 28.0, *, mode: str = "lockstep", interface: str = "auto",
+            channel: str | None = None, bitrate: int = 1_000_000,
+            faults: Mapping[str, FaultConfig] | None = None,
+            windows: Mapping[str, Sequence[Window]] | None = None, sensor_faults: Iterable[SensorFault] = (),
+            seed: int = 0, log: str | Path | None = None, clear_fault_at: Iterable[float] = (),
+            cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
+            rx_timeout_s: float | None = None) -> CanRun:
+    """Run firmware node and plant node in one process over one bus configuration.
+
+    Parameters
+    ----------
+    fw : Firmware
+        The firmware build.
+    gains : ndarray, optional
+        SI gains (default ``fw.default_gains``).
+    plant_params : PlantParams, optional
+        The plant (default ``PlantParams.default()``).
+    seconds : float
+        Simulated time (s).
+    mode : {"lockstep", "realtime"}
+        Pacing.
+    interface, channel, bitrate
+        Bus configuration (see :func:`hil.bus.open_bus`).
+    faults : mapping, optional
+        ``{"firmware": FaultConfig, "plant": FaultConfig}``: random faults on the frames each node sends.
+    windows : mapping, optional
+        ``{"firmware" | "plant": [Window, ...]}``: timed cuts of the frames each node sends.
+    sensor_faults : iterable of SensorFault
+        Encoder faults of the plant.
+    seed : int
+        Seed of every random stream (fault wrappers, sensor noise).
+    log : path, optional
+        Write every frame to this file (``.blf``, ``.asc``, ``.log`` ...: python-can's writer by suffix),
+        time-stamped with the simulated time in lockstep.
+    clear_fault_at : iterable of float
+        Simulated times (s) at which the host sends CLEAR_FAULT.
+    cmd_timeout_ms : float
+        Plant-side command timeout (ms).
+    overrun_budget : int, optional
+        Realtime overruns tolerated before the run stops (default 0.1 % of the ticks).
+    rx_timeout_s : float, optional
+        How long each node waits for the other's frame (default 0 on the virtual bus, else 50 ms in lockstep
+        and 0.4 periods in real time).
+
+    Returns
+    -------
+    CanRun
+        Summary (frames sent/received/dropped/invalid per ID and reason, bus load, pacing, watchdog events)
+        and the trace (same fields as :func:`hil.loop.simulate`).
+    """
+    _check_mode(mode)
+    plant_params = plant_params or PlantParams.default()
+    dt = plant_params.dt
+    n = _n_ticks(seconds, dt)
+    faults = dict(faults or {})
+    windows = dict(windows or {})
+    for key in (*faults, *windows):
+        if key not in ROLES:
+            raise ValueError(f"fault target {key!r}: allowed {ROLES}")
+    iface, chan = resolve(interface, channel)
+    timeout = _rx_timeout(iface, mode, rx_timeout_s, dt)
+    ss_fw, ss_pl, ss_sensor = np.random.SeedSequence(seed).spawn(3)
+    now = [0.0]
+
+    def clock() -> float:
+        return now[0]
+
+    buses = [open_bus(iface, chan, bitrate) for _ in range(3)]
+    try:
+        fw_bus = _wrap(buses[0], faults.get("firmware"), windows.get("firmware", ()), ss_fw, clock)
+        pl_bus = _wrap(buses[1], faults.get("plant"), windows.get("plant", ()), ss_pl, clock)
+        host = _Host(buses[2], log)
+        fwn = FirmwareNode(fw_bus, fw, gains, n_record=n, dt=dt)
+        sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
+        pln = PlantNode(pl_bus, plant_params, fw.tbprd, n_record=n,
+                        cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors)
+        clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
+        pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" else Lockstep()
+        ticks, stopped = 0, "completed"
+        pacer.start()
+        try:
+            for k in range(n):
+                t = k * dt
+                now[0] = t
+                pacer.wait(k)
+                if k in clear_ticks:
+                    host.send_clear(t)
+                pln.send_counts(k)
+                fwn.step(k, timeout)
+                pln.step(k, timeout)
+                host.drain(t)
+                ticks = k + 1
+                if not pacer.done(k):
+                    stopped = "overload"
+                    break
+        finally:
+            pacer.stop()
+        for b in (fw_bus, pl_bus):
+            if isinstance(b, FaultyBus):
+                b.flush_held()
+        host.drain(ticks * dt, 0.0 if iface == "virtual" else 0.05)
+        host.close()
+        sim_s = ticks * dt
+        summary = {
+            "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
+            "ticks": ticks, "seconds": sim_s, "stopped": stopped,
+            "frames": _frames_summary({**fwn.sent, **pln.sent, "CLEAR_FAULT": host.clears_sent},
+                                      {"firmware": fwn.rx.stats, "plant": pln.rx.stats},
+                                      {"firmware": fw_bus, "plant": pl_bus}),
+            "bus": {"frames_by_id": {f"0x{i:03X}": c for i, c in sorted(host.by_id.items())},
+                    "load_protocol": bus_load(protocol_frames().values()),
+                    "load_measured": measured_load(host.by_dlc, sim_s) if sim_s > 0 else 0.0},
+            "pacing": pacer.summary(ticks),
+            "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
+                         "encoder_periods_missed": fwn.missed, "clears_applied": fwn.clears,
+                         "status_frames": len(pln.status_log)},
+        }
+        return CanRun(summary, _trace(fwn, pln, ticks, dt), pln.record_counts[:ticks].copy(),
+                      {"firmware": fwn, "plant": pln})
+    finally:
+        for b in buses:
+            b.shutdown()
+
+
+def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
+             plant_params: PlantParams | None = None, seconds: float = 28.0, *, mode: str = "lockstep",
+             interface: str = "auto", channel: str | None = None, bitrate: int = 1_000_000,
+             faults: FaultConfig | None = None, windows: Sequence[Window] = (),
+             sensor_faults: Iterable[SensorFault] = (), seed: int = 0, log: str | Path | None = None,
+             cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
+             rx_timeout_s: float | None = None, startup_timeout_s: float = 20.0) -> CanRun:
+    """Run one node (``"firmware"`` or ``"plant"``) in this process; the other runs elsewhere on the bus.
+
+    The plant paces the loop (lockstep: it waits for each PWM frame; realtime: its own 1 kHz clock) after the
+    firmware's first STATUS frame; the firmware answers each ENCODER frame. Parameters as :func:`run_can`;
+    ``log`` writes the frames this node sends and receives; ``startup_timeout_s`` bounds the wait for the
+    peer.
+
+    Returns
+    -------
+    CanRun
+        The node's summary; the plant's ``counts`` and a trace whose firmware fields are NaN (the plant
+        cannot see them), the firmware's ``extra["dbg"]`` per period.
+    """
+    if role not in ROLES:
+        raise ValueError(f"role = {role!r}: allowed {ROLES}")
+    _check_mode(mode)
+    plant_params = plant_params or PlantParams.default()
+    dt = plant_params.dt
+    n = _n_ticks(seconds, dt)
+    iface, chan = resolve(interface, channel)
+    timeout = _rx_timeout(iface, mode, rx_timeout_s, dt) if rx_timeout_s is not None or mode == "realtime" \
+        else 1.0
+    ss_bus, ss_sensor = np.random.SeedSequence(seed).spawn(2)
+    now = [0.0]
+    raw = open_bus(iface, chan, bitrate)
+    writer = can.Logger(str(log)) if log is not None else None
+    try:
+        bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
+        if writer is not None:
+            bus = _LoggingBus(bus, writer, now)
+        pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" and role == "plant" else Lockstep()
+        stopped, ticks = "completed", 0
+        if role == "plant":
+            sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
+            node = PlantNode(bus, plant_params, fw.tbprd, n_record=n, sensor_faults=sensors,
+                             cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt))
+            if not node.await_peer(startup_timeout_s):
+                raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
+                                   f"within {startup_timeout_s} s")
+            pacer.start()
+            try:
+                for k in range(n):
+                    now[0] = k * dt
+                    pacer.wait(k)
+                    node.send_counts(k)
+                    node.step(k, timeout)
+                    ticks = k + 1
+                    if not pacer.done(k):
+                        stopped = "overload"
+                        break
+            finally:
+                pacer.stop()
+        else:
+            node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt)
+            if not node.await_peer(startup_timeout_s):
+                raise TimeoutError(f"no frame from the plant node on {iface}:{chan} "
+                                   f"within {startup_timeout_s} s")
+            sync = mode == "lockstep"
+            fw_timeout = timeout if sync else 1.5 * dt
+            pacer.start()
+            try:
+                for k in range(n):
+                    now[0] = k * dt
+                    node.step(k, fw_timeout, sync=sync)
+                    ticks = k + 1
+            finally:
+                pacer.stop()
+        if isinstance(bus, FaultyBus):
+            bus.flush_held()
+        summary = {
+            "role": role,
+            "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
+            "ticks": ticks, "seconds": ticks * dt, "stopped": stopped,
+            "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: bus}),
+            "bus": {"load_protocol": bus_load(protocol_frames().values())},
+            "pacing": pacer.summary(ticks),
+            "watchdog": {f"{role}_events": node.events},
+        }
+        if role == "plant":
+            trace = Trace(t=np.arange(ticks) * dt, q_des=np.full((ticks, 2), np.nan),
+                          q_true=node.record_q[:ticks].copy(), q_meas=np.full((ticks, 2), np.nan),
+                          volts=np.full((ticks, 2), np.nan), fault=np.zeros(ticks, np.int64))
+            summary["watchdog"]["status_frames"] = len(node.status_log)
+            return CanRun(summary, trace, node.record_counts[:ticks].copy())
+        summary["watchdog"].update({"encoder_periods_missed": node.missed, "clears_applied": node.clears})
+        return CanRun(summary, None, None, {"dbg": node.record_dbg[:ticks].copy(),
+                                            "pwm": node.record_pwm[:ticks].copy()})
+    finally:
+        if writer is not None:
+            writer.stop()
+        raw.shutdown()
+
+
+class _LoggingBus(can.BusABC):
+    """Writes every frame sent or received through ``bus`` (time-stamped with the simulated time)."""
+
+    def __init__(self, bus: can.BusABC, writer: can.Listener, now: list[float]) -> None:
+        self.bus, self.writer, self.now = bus, writer, now
+        super().__init__(channel=bus.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.bus.send(msg, timeout)
+        stamped = can.Message(timestamp=self.now[0], arbitration_id=msg.arbitration_id, is_extended_id=False,
+                              dlc=msg.dlc, data=bytes(msg.data), is_rx=False)
+        self.writer(stamped)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.bus.recv(timeout)
+        if msg is not None:
+            msg.timestamp = self.now[0]
+            self.writer(msg)
+        return msg, True
+
+    def summary(self) -> dict:
+        return self.bus.summary() if isinstance(self.bus, FaultyBus) else {}
+
+    def shutdown(self) -> None:
+        super().shutdown()
+
+
+def _write_json(path: Path, obj: object) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh, indent=2, default=str)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp.npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m hil.canrun firmware|plant``: run one node; ``--out`` writes JSON + arrays (.npz)."""
+    ap = argparse.ArgumentParser(prog="python -m hil.canrun", description=__doc__.splitlines()[0])
+    ap.add_argument("role", choices=ROLES)
+    ap.add_argument("--controller", default="pid")
+    ap.add_argument("--arith", default="fixed")
+    ap.add_argument("--seconds", type=float, default=28.0)
+    ap.add_argument("--mode", choices=MODES, default="lockstep")
+    ap.add_argument("--interface", default="auto")
+    ap.add_argument("--channel", default=None)
+    ap.add_argument("--bitrate", type=int, default=1_000_000)
+    ap.add_argument("--log", default=None)
+    ap.add_argument("--startup-timeout", type=float, default=20.0)
+    ap.add_argument("--out", default=None, help="prefix: writes <out>.json and <out>.npz")
+    a = ap.parse_args(argv)
+    res = run_node(a.role, make_firmware(a.controller, a.arith), seconds=a.seconds, mode=a.mode,
+                   interface=a.interface, channel=a.channel, bitrate=a.bitrate, log=a.log,
+                   startup_timeout_s=a.startup_timeout)
+    if a.out:
+        out = Path(a.out)
+        _write_json(out.with_suffix(".json"), res.summary)
+        arrays = {"counts": res.counts, "q_true": res.trace.q_true} if res.trace is not None else res.extra
+        _save_npz(out.with_suffix(".npz"), **arrays)
+    json.dump(res.summary, sys.stdout, indent=2, default=str)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
