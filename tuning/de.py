@@ -16,6 +16,8 @@ Two evaluation paths:
 
 The initial population is drawn uniformly in the box from the run's ``numpy.random.Generator`` (like the
 PSO swarm), the first rows optionally replaced by ``init_positions``; the same generator then drives scipy.
+scipy stores its population scaled to the unit cube, so those rows reach the cost to within rounding (an
+ulp of the range), not bit for bit.
 """
 
 from __future__ import annotations
