@@ -1,0 +1,91 @@
+"""Frame logs: written with python-can's writers (format by file suffix), read back and decoded with cantools.
+
+``.blf`` (Vector binary), ``.asc`` (Vector ASCII) and ``.log`` (candump) are the formats of the HIL runs
+(:func:`hil.canrun.run_can` ``log=``); python-can's ``can.Logger`` / ``can.LogReader`` pick the writer and
+reader by suffix. :func:`trajectory` rebuilds the joint trajectories from the ENCODER frames of a log.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import can
+import numpy as np
+
+from hil.protocol import ENCODER_ID, PWM_ID, Receiver, load_database, unwrap_s24
+from plant.robot import PlantParams
+
+SUFFIXES = (".blf", ".asc", ".log")
+
+
+def _check(path: str | Path) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in SUFFIXES:
+        raise ValueError(f"log file {str(p)!r}: suffix {p.suffix!r} not one of {SUFFIXES}")
+    return p
+
+
+def read_frames(path: str | Path) -> list[can.Message]:
+    """Every frame of a log file, in file order.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.blf``, ``.asc`` or ``.log`` file.
+    """
+    with can.LogReader(str(_check(path))) as reader:
+        return list(reader)
+
+
+def decode_frames(path: str | Path) -> list[tuple[float, str, dict[str, int]]]:
+    """``(timestamp, message name, raw signals)`` of every valid frame of the DBC in a log.
+
+    Frames that fail validation (unknown ID, DLC, checksum) are skipped; counters are not judged here (the
+    log holds both directions and retransmissions as they were on the bus).
+    """
+    db = load_database()
+    out = []
+    rx = Receiver(db, accept=[m.name for m in db.messages], resync_after=0)  # 0: no counter rules
+    for msg in read_frames(path):
+        values = rx.check(msg)
+        if values is not None:
+            out.append((msg.timestamp, db.get_message_by_frame_id(msg.arbitration_id).name, values))
+    return out
+
+
+def trajectory(path: str | Path, params: PlantParams | None = None) -> dict[str, np.ndarray]:
+    """Rebuild the measured joint trajectories from the ENCODER frames (and the PWM commands) of a log.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log.
+    params : PlantParams, optional
+        Encoder lines and gear ratios (default ``PlantParams.default()``).
+
+    Returns
+    -------
+    dict
+        ``t_enc`` (s), ``counts`` (N, 2) int64 (24-bit values extended), ``q`` (N, 2) joint angles seen
+        through the encoders (rad), ``t_pwm`` and ``pwm`` (M, 5): Cmp1, Dir1, Cmp2, Dir2, Enable.
+    """
+    params = params or PlantParams.default()
+    lines = (params.encoders.lines1, params.encoders.lines2)
+    scale = [2.0 * math.pi / (4.0 * ln * n) for ln, n in zip(lines, params.ratios, strict=True)]
+    t_enc, counts, t_pwm, pwm = [], [], [], []
+    c1 = c2 = 0
+    for t, name, v in decode_frames(path):
+        if name == "ENCODER":
+            c1, c2 = unwrap_s24(c1, v["Count1"]), unwrap_s24(c2, v["Count2"])
+            t_enc.append(t)
+            counts.append((c1, c2))
+        elif name == "PWM":
+            t_pwm.append(t)
+            pwm.append((v["Cmp1"], v["Dir1"], v["Cmp2"], v["Dir2"], v["Enable"]))
+    counts_a = np.array(counts, np.int64).reshape(-1, 2)
+    return {"t_enc": np.array(t_enc), "counts": counts_a, "q": counts_a * np.array(scale),
+            "t_pwm": np.array(t_pwm), "pwm": np.array(pwm, np.int64).reshape(-1, 5)}
+
+
+__all__ = ["ENCODER_ID", "PWM_ID", "SUFFIXES", "decode_frames", "read_frames", "trajectory"]
