@@ -1,0 +1,168 @@
+"""The CAN protocol: DBC reproducible from the script, codec against cantools, checksum, validation."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import struct
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+from cantools.database.can import Database, Message, Signal
+from cantools.database.conversion import BaseConversion
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hil import busload
+from hil.protocol import (
+    CLEAR_FAULT_ID,
+    DBC_PATH,
+    ENCODER_ID,
+    PWM_ID,
+    STATUS_ID,
+    FrameCodec,
+    Receiver,
+    crc8_j1850,
+    frame_checksum,
+    load_database,
+    to_s24,
+    unwrap_s24,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _gen_dbc():
+    spec = importlib.util.spec_from_file_location("gen_dbc", ROOT / "scripts" / "gen_dbc.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_committed_dbc_is_what_the_script_generates(tmp_path: Path) -> None:
+    out = _gen_dbc().write_dbc(tmp_path / "x.dbc")
+    assert out.read_text() == DBC_PATH.read_text()
+
+
+def test_layout_classic_can() -> None:
+    db = load_database()
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert ids == {"CLEAR_FAULT": CLEAR_FAULT_ID, "ENCODER": ENCODER_ID, "PWM": PWM_ID, "STATUS": STATUS_ID}
+    for m in db.messages:
+        assert not m.is_extended_frame and m.frame_id < 0x800 and m.length <= 8
+        used = sorted(b for s in m.signals for b in range(s.start, s.start + s.length))
+        assert len(used) == len(set(used)) and used[-1] < 8 * m.length  # no overlap, inside the payload
+        assert m.get_signal_by_name("Checksum").start == 8 * (m.length - 1)
+    # cyclic control frames outrank the heartbeat; the clear command outranks all
+    assert CLEAR_FAULT_ID < ENCODER_ID < PWM_ID < STATUS_ID
+
+
+def test_crc8_j1850_check_value() -> None:
+    assert crc8_j1850(b"123456789") == 0x4B  # catalogue check value of CRC-8/SAE-J1850
+    assert crc8_j1850(b"") == 0x00
+
+
+@given(st.integers(-(2**40), 2**40), st.integers(-(2**22), 2**22))
+def test_s24_unwrap_recovers_count(prev: int, delta: int) -> None:
+    assert unwrap_s24(prev, to_s24(prev + delta)) == prev + delta
+    assert -(2**23) <= to_s24(prev) < 2**23
+
+
+@given(c1=st.integers(-(2**23), 2**23 - 1), c2=st.integers(-(2**23), 2**23 - 1), ctr=st.integers(0, 100))
+def test_encoder_codec_matches_cantools(c1: int, c2: int, ctr: int) -> None:
+    db = load_database()
+    frame = FrameCodec(db.get_message_by_name("ENCODER")).encode(counter=ctr, Count1=c1, Count2=c2)
+    # an independent cantools database loaded from the file decodes the same values
+    ref = cantools.database.load_file(str(DBC_PATH)).decode_message(ENCODER_ID, bytes(frame.data))
+    assert (ref["Count1"], ref["Count2"], ref["Counter"]) == (c1, c2, ctr % 16)
+    assert ref["Checksum"] == frame_checksum(ENCODER_ID, frame.data[:-1])
+    rx = Receiver(db, ["ENCODER"])
+    assert rx.check(frame) == {"Count1": c1, "Count2": c2, "Counter": ctr % 16, "Checksum": ref["Checksum"]}
+
+
+def test_codec_rejects_bad_values() -> None:
+    codec = FrameCodec(load_database().get_message_by_name("PWM"))
+    with pytest.raises(ValueError, match="unknown signal"):
+        codec.encode(Cmp3=1)
+    with pytest.raises(Exception, match="Cmp1"):
+        codec.encode(Cmp1=70000)
+
+
+def _copy(m: can.Message, **kw) -> can.Message:
+    d = {"arbitration_id": m.arbitration_id, "is_extended_id": m.is_extended_id, "data": bytes(m.data)}
+    d.update(kw)
+    return can.Message(**d)
+
+
+def test_each_malformed_kind_is_counted_and_ignored() -> None:
+    db = load_database()
+    rx = Receiver(db, ["ENCODER"], ignore=["PWM"])
+    enc = FrameCodec(db.get_message_by_name("ENCODER"))
+    f0 = _copy(enc.encode(counter=0, Count1=10, Count2=20))
+    assert rx.check(f0) is not None
+    bad_crc = bytearray(f0.data)
+    bad_crc[0] ^= 0x01
+    cases = {
+        "dlc": _copy(f0, data=bytes(f0.data[:7])),
+        "checksum": _copy(f0, data=bytes(bad_crc)),
+        "repeated": _copy(f0),
+        "unknown_id": _copy(f0, arbitration_id=0x555),
+        "format": _copy(f0, is_extended_id=True),
+    }
+    for reason, frame in cases.items():
+        assert rx.check(frame) is None, reason
+    st_enc, st_other = rx.stats["ENCODER"], rx.stats["other"]
+    assert st_enc["ok"] == 1 and st_enc["dlc"] == 1 and st_enc["checksum"] == 1 and st_enc["repeated"] == 1
+    assert st_other["unknown_id"] == 1 and st_other["format"] == 1
+    # stale: counter older than the last accepted one (delta 15 = one behind)
+    rx.tick = 1
+    assert rx.check(_copy(enc.encode(counter=15))) is None and st_enc["stale"] == 1
+    # late: not the counter of the current period when the receiver is period-synchronous
+    assert rx.check(_copy(enc.encode(counter=3)), expected_counter=2) is None and st_enc["late"] == 1
+    assert rx.check(_copy(enc.encode(counter=2)), expected_counter=2) is not None and st_enc["ok"] == 2
+    # a known frame for another node is not an error
+    assert rx.check(_copy(f0, arbitration_id=PWM_ID, data=bytes(6))) is None and st_other["ignored"] == 1
+    # after a long gap any counter resynchronises
+    rx.tick = 100
+    assert rx.check(_copy(enc.encode(counter=1))) is not None
+
+
+def test_nonfinite_and_range_values_are_rejected() -> None:
+    """Float signals are checked after decoding (the generic path of the receiver)."""
+    msg = Message(frame_id=0x123, name="FLOATY", length=6, signals=[
+        Signal("Value", start=0, length=32, conversion=BaseConversion.factory(is_float=True), minimum=-10.0,
+               maximum=10.0),
+        Signal("Counter", start=32, length=4), Signal("Checksum", start=40, length=8)])
+    rx = Receiver(Database(messages=[msg]), ["FLOATY"])
+    for i, (value, reason) in enumerate(((math.nan, "nonfinite"), (math.inf, "nonfinite"), (20.0, "range"),
+                                         (1.5, "ok"))):
+        payload = struct.pack("<fB", value, i)
+        frame = can.Message(arbitration_id=0x123, is_extended_id=False,
+                            data=payload + bytes([frame_checksum(0x123, payload)]))
+        assert (rx.check(frame) is None) == (reason != "ok"), reason
+    assert rx.stats["FLOATY"]["nonfinite"] == 2 and rx.stats["FLOATY"]["range"] == 1
+    assert rx.stats["FLOATY"]["ok"] == 1
+
+
+@pytest.mark.parametrize("dlc,bits", [(0, 47 + 8), (1, 55 + 10), (8, 135)])
+def test_frame_bits_worst_case_stuffing(dlc: int, bits: int) -> None:
+    assert busload.frame_bits(dlc) == bits
+
+
+def test_frame_bits_formula_and_errors() -> None:
+    assert busload.frame_bits(8, extended=True) == 160
+    unstuffed = [busload.frame_bits(n, worst_case_stuffing=False) for n in range(9)]
+    assert unstuffed == [47 + 8 * n for n in range(9)]
+    for bad in (-1, 9, 2.0):
+        with pytest.raises(ValueError, match="dlc"):
+            busload.frame_bits(bad)
+
+
+def test_protocol_bus_load_under_budget() -> None:
+    frames = busload.protocol_frames()
+    load = busload.bus_load(frames.values())
+    assert load == pytest.approx((135 * 1000 + 115 * 1000 + 115 * 10) / 1e6)
+    assert load < 0.35
+    assert "total" in busload.report()
