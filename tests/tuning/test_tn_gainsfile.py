@@ -1,0 +1,160 @@
+"""Gains files: round trip, atomic writes and every load error."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tuning.gainsfile import load_gains, read_gains, save_gains
+from tuning.optimizer import Bounds
+
+NAMES = ["kp1", "kd1", "ki1", "kp2", "kd2", "ki2"]
+BOUNDS = Bounds(np.zeros(6), np.array([500.0, 50.0, 100.0, 500.0, 50.0, 100.0]), names=NAMES)
+
+
+def write(tmp_path: Path, gains: str, head: str = 'controller = "pid"\narith = "fixed"\n') -> Path:
+    p = tmp_path / "gains.toml"
+    p.write_text(head + "[gains]\n" + gains)
+    return p
+
+
+GOOD = "kp1 = 120.0\nkd1 = 4.5\nki1 = 10\nkp2 = 80.0\nkd2 = 2.0\nki2 = 5.0\n"
+
+
+@given(values=st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=6, max_size=6))
+def test_round_trip_is_exact(values):
+    with tempfile.TemporaryDirectory() as d:
+        meta = {
+            "cost": np.float64(0.0123),
+            "optimizer": "pso",
+            "seed": np.int64(1),
+            "history": np.array([1.0, 0.5]),
+        }
+        p = save_gains(Path(d) / "g.toml", "pid", "fixed", NAMES, values, meta)
+        controller, got, meta_back = load_gains(p, expected_names=NAMES)
+        assert controller == "pid" and list(got) == NAMES
+        assert [got[n] for n in NAMES] == [float(v) for v in values]  # bit for bit, signed zeros included
+        assert all(
+            math.copysign(1, got[n]) == math.copysign(1, v) for n, v in zip(NAMES, values, strict=True)
+        )
+        assert meta_back == {"cost": 0.0123, "optimizer": "pso", "seed": 1, "history": [1.0, 0.5]}
+        assert sorted(x.name for x in Path(d).iterdir()) == ["g.toml"]  # no temporary file left
+
+
+def test_file_is_human_editable_and_read_gains_gives_arith(tmp_path):
+    p = write(tmp_path, GOOD + "\n[meta]\ncost = 0.5\n")
+    g = read_gains(p, NAMES, BOUNDS)
+    assert g.controller == "pid" and g.arith == "fixed" and g.meta == {"cost": 0.5}
+    assert g.values["ki1"] == 10.0 and isinstance(g.values["ki1"], float)  # TOML integers accepted
+    save_gains(p, "smc", "float", ["s1", "k1"], [1.5, 2.0])
+    text = p.read_text()
+    assert 'controller = "smc"' in text and "[gains]" in text and "s1 = 1.5" in text and "[meta]" not in text
+
+
+def test_bounds_as_mapping_and_unordered_file(tmp_path):
+    p = write(tmp_path, "kd1 = 1.0\nkp1 = 2.0\n")
+    _, values, _ = load_gains(p, ["kp1", "kd1"], {"kp1": (0.0, 3.0), "kd1": (1.0, 1.0)})
+    assert list(values.items()) == [("kp1", 2.0), ("kd1", 1.0)]  # ordered like expected_names
+    _, values, _ = load_gains(p)
+    assert list(values) == ["kd1", "kp1"]
+
+
+@pytest.mark.parametrize(
+    "gains, match",
+    [
+        (GOOD.replace("kd2 = 2.0\n", ""), r"gain 'kd2' is missing.*allowed range \[0.0, 50.0\]"),
+        (GOOD + "kx = 1.0\n", r"unknown gain 'kx' = 1.0"),
+        (GOOD.replace("kp1 = 120.0", "kp1 = nan"), r"gain 'kp1' = nan is not finite.*\[0.0, 500.0\]"),
+        (GOOD.replace("kp1 = 120.0", "kp1 = -inf"), r"gain 'kp1' = -inf is not finite"),
+        (GOOD.replace("kp1 = 120.0", 'kp1 = "120"'), r"gain 'kp1' = '120' is not a number.*\[0.0, 500.0\]"),
+        (GOOD.replace("kp1 = 120.0", "kp1 = true"), r"gain 'kp1' = True is not a number"),
+        (GOOD.replace("kp1 = 120.0", "kp1 = [1.0]"), r"gain 'kp1' = \[1.0\] is not a number"),
+        (
+            GOOD.replace("kd1 = 4.5", "kd1 = 50.5"),
+            r"gain 'kd1' = 50.5 is out of bounds \(allowed range \[0.0, 50.0\]\)",
+        ),
+        (GOOD.replace("ki2 = 5.0", "ki2 = -0.1"), r"gain 'ki2' = -0.1 is out of bounds"),
+    ],
+)
+def test_each_gain_error_names_file_gain_value_and_range(tmp_path, gains, match):
+    p = write(tmp_path, gains)
+    with pytest.raises(ValueError, match=match) as exc:
+        load_gains(p, expected_names=NAMES, bounds=BOUNDS)
+    assert str(p) in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('controller = "pid"\narith = "fixed"\n', r"non-empty \[gains\] table"),
+        ('controller = "pid"\narith = "fixed"\ngains = 3\n', r"\[gains\] table"),
+        ('arith = "fixed"\n[gains]\nkp1 = 1.0\n', "'controller' must be a non-empty string"),
+        ('controller = "pid"\n[gains]\nkp1 = 1.0\n', "'arith' must be a non-empty string"),
+        ('controller = "pid"\narith = "fixed"\nmeta = 1\n[gains]\nkp1 = 1.0\n', "'meta' must be a table"),
+        ("controller = pid\n", "not a valid TOML"),
+    ],
+)
+def test_file_level_errors(tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ValueError, match=match) as exc:
+        load_gains(p)
+    assert str(p) in str(exc.value)
+
+
+def test_missing_file_and_unnamed_bounds(tmp_path):
+    with pytest.raises(ValueError, match="not found"):
+        load_gains(tmp_path / "nope.toml")
+    p = write(tmp_path, "a = 1.0\nb = 5.0\n")
+    unnamed = Bounds([0.0, 0.0], [2.0, 2.0])
+    with pytest.raises(ValueError, match=r"gain 'b' = 5.0 is out of bounds \(allowed range \[0.0, 2.0\]\)"):
+        load_gains(p, expected_names=["a", "b"], bounds=unnamed)
+    with pytest.raises(ValueError, match="bounds without names"):
+        load_gains(p, bounds=unnamed)
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (("pid", "fixed", ["a", "b"], [1.0]), "2 gain names for 1 values"),
+        (("pid", "fixed", ["a", "a"], [1.0, 2.0]), "unique"),
+        (("pid", "fixed", ["a b"], [1.0]), "bare TOML key"),
+        (("pid", "fixed", ["a"], [math.inf]), "'a' = inf is not finite"),
+        (("", "fixed", ["a"], [1.0]), "'controller'"),
+    ],
+)
+def test_save_rejects_bad_gains_and_leaves_the_old_file(tmp_path, args, match):
+    p = save_gains(tmp_path / "g.toml", "pid", "fixed", ["a"], [1.0])
+    before = p.read_bytes()
+    with pytest.raises(ValueError, match=match):
+        save_gains(p, *args)
+    assert p.read_bytes() == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["g.toml"]
+
+
+def test_failed_write_leaves_no_temporary(tmp_path):
+    p = save_gains(tmp_path / "g.toml", "pid", "fixed", ["a"], [1.0])
+    with pytest.raises(TypeError):
+        save_gains(p, "pid", "fixed", ["a"], [2.0], meta={"obj": object()})  # not TOML-serialisable
+    assert load_gains(p)[1] == {"a": 1.0}
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["g.toml"]
+
+
+def test_failed_rename_cleans_up_the_temporary(tmp_path, monkeypatch):
+    p = save_gains(tmp_path / "g.toml", "pid", "fixed", ["a"], [1.0])
+
+    def broken_replace(src, dst):
+        assert Path(src).exists() and Path(src).parent == tmp_path  # written beside the target first
+        raise OSError("disk full")
+
+    monkeypatch.setattr("tuning.gainsfile.os.replace", broken_replace)
+    with pytest.raises(OSError, match="disk full"):
+        save_gains(p, "pid", "fixed", ["a"], [2.0])
+    assert load_gains(p)[1] == {"a": 1.0}
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["g.toml"]
