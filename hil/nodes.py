@@ -113,6 +113,7 @@ class FirmwareNode:
         self.clears = 0
         self.events: list[dict] = []
         self._last_status: tuple[int, int, int] | None = None
+        self._pending: can.Message | None = None
         self.record_dbg = np.zeros((n_record, 8), np.float32)
         self.record_pwm = np.zeros((n_record, 4), np.int64)
         self.ticks = 0
@@ -124,6 +125,17 @@ class FirmwareNode:
                 self.clears += 1
             else:
                 self.rx.reject("CLEAR_FAULT", "range")
+
+    def await_peer(self, timeout: float, heartbeat_s: float = 0.05) -> bool:
+        """Send STATUS every ``heartbeat_s`` until a frame arrives (kept for :meth:`step`) or timeout."""
+        end = time.perf_counter() + timeout
+        while time.perf_counter() < end:
+            self.send_status()
+            msg = self.bus.recv(heartbeat_s)
+            if msg is not None:
+                self._pending = msg
+                return True
+        return False
 
     def send_status(self) -> None:
         """Send a STATUS frame now."""
@@ -145,7 +157,15 @@ class FirmwareNode:
             Require the frame of period ``k``.
         """
         self.rx.tick = k
-        values = _poll(self.bus, self.rx, timeout, ENCODER_ID, k if sync else None, self._on_other)
+        values = None
+        if self._pending is not None:
+            msg, self._pending = self._pending, None
+            values = self.rx.check(msg, k if sync and msg.arbitration_id == ENCODER_ID else None)
+            if values is not None and msg.arbitration_id != ENCODER_ID:
+                self._on_other(msg.arbitration_id, values)
+                values = None
+        if values is None:
+            values = _poll(self.bus, self.rx, timeout, ENCODER_ID, k if sync else None, self._on_other)
         ok = values is not None
         if ok:
             self.count1 = unwrap_s24(self.count1, values["Count1"])
@@ -158,8 +178,10 @@ class FirmwareNode:
         st = status(self.sys_state)
         st = (int(st[0]), int(st[1]), int(st[2]))
         faulted = st[1] != 0
-        self.bus.send(self.tx_pwm.encode(counter=k, Cmp1=int(pwm[0]), Dir1=int(pwm[1]), Cmp2=int(pwm[2]),
-                                         Dir2=int(pwm[3]), Enable=0 if faulted else 1))
+        # Unsynchronised, the PWM frame echoes the counter of the ENCODER frame it answers.
+        counter = values["Counter"] if ok and not sync else k
+        self.bus.send(self.tx_pwm.encode(counter=counter, Cmp1=int(pwm[0]), Dir1=int(pwm[1]),
+                                         Cmp2=int(pwm[2]), Dir2=int(pwm[3]), Enable=0 if faulted else 1))
         self.sent["PWM"] += 1
         last = self._last_status
         if last is None or st[:2] != last[:2] or k % self.status_period == 0:
@@ -227,6 +249,14 @@ class PlantNode:
     def _on_other(self, fid: int, values: dict) -> None:
         if fid == STATUS_ID:
             self.status_log.append((self._k, values["State"], values["FaultFlags"], values["Overruns"]))
+
+    def await_peer(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for a valid STATUS frame (the firmware is up)."""
+        end = time.perf_counter() + timeout
+        while (left := end - time.perf_counter()) > 0:
+            if _poll(self.bus, self.rx, left, STATUS_ID, None, self._on_other) is not None:
+                return True
+        return False
 
     def send_counts(self, k: int) -> None:
         """Send the ENCODER frame of period ``k`` (counts after step ``k - 1``) and record the true angles."""
