@@ -1,0 +1,442 @@
+r"""The whole plant as one fixed-step kernel: two PWM-driven DC motors, gears with backlash, the 2-DOF arm.
+
+Inputs per control period ``dt`` (1 ms): PWM duty and direction per motor and the driver enable.
+Output: the x4 quadrature counts of both motor-shaft encoders. See docs/contracts.md ("Plant").
+
+Model
+-----
+Per joint ``j`` with gear ratio ``n``, link angle ``q`` and gear deflection ``delta = theta_m/n - (q - q0)``
+(link side; 0 when centred in the backlash band)::
+
+    L_a di/dt + R_a i = V_a - K_b n (qd + ddelta)                      (armature)
+    n^2 J_m (qdd + dddelta) = n K_m i - n^2 B_m (qd + ddelta) - tau_g   (rotor, reflected to the joint)
+    M(q) qdd + C(q, qd) qd + G(q) + F(qd) = tau_g                     (arm, plant.arm; joint friction F)
+
+with ``tau_g`` the backlash spring/damper of :mod:`plant.drivetrain`. A rigid gear (backlash width 0) has
+``delta == 0``: the rotor equation is added to the arm's, giving ONE coupled rigid body
+``(M(q) + diag(n^2 J_m)) qdd = n K_m i - n^2 B_m qd - C qd - G - F``. This is the prm2dof.md pitfall done
+right: the reflected rotor inertia and the link inertia are never split across a one-step lag.
+
+Integration scheme (per sub-step ``h = dt / substeps``)
+-----------------------------------------------------
+1. Electrical, exact ZOH. The armature current obeys G1(s) = 1/(L_a s + R_a) driven by ``V_a - E``. For a
+   back-emf constant over the sub-step, the current is ``i(t) = i_ss + (i0 - i_ss) e^{-t/tau_e}``, so its
+   mean over the sub-step is ``c i0 + (1 - c) (V_a - E)/R_a`` with ``c = (1 - a1)/(alpha_1 h) = b1 L_a / h``
+   and the end value ``a1 i0 + b1 (V_a - E)``, where ``a1, b1`` are python-control's ``c2d(G1, h, 'zoh')``
+   coefficients. The mean motor torque is therefore affine in the rotor rate:
+   ``tau_m(v) = A - D v`` with ``A = n K_m (c i0 + (1 - c) V_a / R_a)`` and
+   ``D = n^2 K_m K_b (1 - c) / R_a + n^2 B_m``.
+2. Mechanical, classical RK4 on the coupled rigid body (plus the two deflections when backlash is on),
+   with ``tau_m(v)`` evaluated at every stage's own rate. The back-emf braking (up to ~250 1/s at joint 2)
+   thus enters implicitly in each stage instead of one sub-step late, and rotor + link inertia are one
+   matrix, so the scheme is stable at the 1 ms control period.
+3. The current is advanced with the ZOH update using the mean back-emf over the sub-step,
+   ``K_b n (theta_m,new - theta_m,old) / (n h)``, i.e. the exact motor-angle increment.
+
+Why RK4 and not a symplectic scheme: the arm's Hamiltonian is not separable (M depends on q), so the
+explicit symplectic schemes (Stormer-Verlet, symplectic Euler) are not symplectic in the (q, qd) form the
+plant needs, and the implicit ones need a nonlinear solve per step. RK4 is explicit, 4th order, and at the
+arm's frequencies (omega h < 0.01 at h = 0.25 ms) its secular energy error is O((omega h)^4) per period:
+tests/plant/test_plant_validation.py measures the drift on the unforced frictionless arm (and with the
+backlash springs, whose 120-140 rad/s contact modes stay at omega h ~ 0.03). The motor's mechanical ZOH
+block G2 = 1/(J_m s + B_m) describes the rotor alone; coupled to the arm, the rotor's pole moves with M(q),
+so G2's coefficients (see :func:`plant.motor.zoh_tf`) are an oracle for the free-rotor test, not a stage
+of the coupled update.
+
+Backlash width 0 on a joint selects the rigid branch for that joint (delta and its rate stay exactly 0 and
+the rotor inertia joins M(q)); a joint with width > 0 carries the compliant dead-band gear.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from plant.arm import (
+    ARM_I1,
+    ARM_I2,
+    NARM,
+    ArmParams,
+    k_coriolis,
+    k_gravity,
+    k_mass,
+    pack_arm,
+    potential_energy,
+)
+from plant.drivetrain import (
+    BacklashParams,
+    EncoderParams,
+    FrictionParams,
+    GearParams,
+    k_armature_voltage,
+    k_backlash,
+    k_encoder,
+    k_friction,
+)
+from plant.motor import MotorParams, zoh_coefficients
+
+__all__ = [
+    "PlantParams",
+    "pack",
+    "initial_state",
+    "plant_step",
+    "joint_angles",
+    "plant_energy",
+    "Robot",
+    "NSTATE",
+    "S_Q1",
+    "S_Q2",
+    "S_QD1",
+    "S_QD2",
+    "S_I1",
+    "S_I2",
+    "S_DEL1",
+    "S_DEL2",
+    "S_DELD1",
+    "S_DELD2",
+    "S_TH1",
+    "S_TH2",
+    "S_WM1",
+    "S_WM2",
+    "S_Q01",
+    "S_Q02",
+    "S_T",
+]
+
+# ---- true state indices --------------------------------------------------------------------------------
+S_Q1, S_Q2 = 0, 1  # link angles [rad]
+S_QD1, S_QD2 = 2, 3  # link rates [rad/s]
+S_I1, S_I2 = 4, 5  # armature currents [A]
+S_DEL1, S_DEL2 = 6, 7  # gear deflection theta_m/n - (q - q0) [rad, link side]; 0 = centred in the band
+S_DELD1, S_DELD2 = 8, 9  # deflection rates [rad/s]
+S_TH1, S_TH2 = 10, 11  # motor-shaft angles since power-up [rad, motor side] (derived each step)
+S_WM1, S_WM2 = 12, 13  # motor-shaft rates [rad/s, motor side] (derived each step)
+S_Q01, S_Q02 = 14, 15  # link angles at power-up [rad]
+S_T = 16  # time since power-up [s]
+NSTATE = 17
+
+# ---- pcoef layout: arm block first (plant.arm ARM_* indices), then globals, then one block per motor --
+P_DT = NARM
+P_H = NARM + 1
+P_NSUB = NARM + 2
+P_MOT = NARM + 3
+# offsets inside a motor block
+M_AE, M_BE, M_CAVG, M_RINV, M_KBN, M_KMN, M_J, M_B, M_VS, M_N, M_CPR = range(11)
+F_G1, F_G2, F_G3, F_G4, F_G5, F_G6 = range(11, 17)
+BL_RIGID, BL_HALF, BL_K, BL_C = range(17, 21)
+M_LAG = 21
+NMOT = 22
+NPCOEF = P_MOT + 2 * NMOT
+
+
+def _pair(value: object, cls: type, name: str) -> None:
+    if not (isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, cls) for v in value)):
+        raise ValueError(f"PlantParams.{name} must be a tuple of two {cls.__name__}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Everything the plant needs, as data. Validated on construction; use ``dataclasses.replace``.
+
+    Parameters
+    ----------
+    motors : tuple of MotorParams
+        Joint-1 and joint-2 motors (Table 3). Their ``V_supply`` is the H-bridge bus voltage (the PWM
+        driver's only parameter, so the driver has no separate field).
+    arm : ArmParams
+        Links and payload (Table 2).
+    gears : GearParams
+        Ratios 86 and 86 * 44/13.
+    friction : tuple of FrictionParams
+        Joint friction (eq. 16), link side.
+    backlash : tuple of BacklashParams
+        Gear dead bands; width 0 = rigid gear.
+    encoders : EncoderParams
+        Lines per motor revolution (3600, 500), decoded x4.
+    dt : float
+        Control period [s], in (0, 0.1].
+    substeps : int
+        Internal integration sub-steps per ``dt``, 1..1000.
+    """
+
+    motors: tuple[MotorParams, MotorParams] = field(default_factory=lambda: (MotorParams.joint1(),
+                                                                             MotorParams.joint2()))
+    arm: ArmParams = field(default_factory=ArmParams)
+    gears: GearParams = field(default_factory=GearParams)
+    friction: tuple[FrictionParams, FrictionParams] = field(
+        default_factory=lambda: (FrictionParams.joint1(), FrictionParams.joint2()))
+    backlash: tuple[BacklashParams, BacklashParams] = field(
+        default_factory=lambda: (BacklashParams.joint1(), BacklashParams.joint2()))
+    encoders: EncoderParams = field(default_factory=EncoderParams)
+    dt: float = 1e-3
+    substeps: int = 2
+
+    def __post_init__(self) -> None:
+        _pair(self.motors, MotorParams, "motors")
+        _pair(self.friction, FrictionParams, "friction")
+        _pair(self.backlash, BacklashParams, "backlash")
+        for name, cls in (("arm", ArmParams), ("gears", GearParams), ("encoders", EncoderParams)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"PlantParams.{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        if not (isinstance(self.dt, int | float) and math.isfinite(self.dt) and 0.0 < self.dt <= 0.1):
+            raise ValueError(f"PlantParams.dt = {self.dt!r} s is outside the allowed range (0, 0.1]")
+        if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
+            raise ValueError(f"PlantParams.substeps = {self.substeps!r} is outside the allowed range 1..1000")
+
+    @classmethod
+    def default(cls, payload_kg: float = 0.0) -> PlantParams:
+        """The study's arm and motors with default friction and backlash and a tip payload [kg]."""
+        return cls(arm=ArmParams(payload=payload_kg))
+
+    @property
+    def ratios(self) -> tuple[float, float]:
+        """Gear ratios (n1, n2)."""
+        return self.gears.n1, self.gears.n2
+
+    def replace(self, **changes: object) -> PlantParams:
+        """A copy with ``changes`` applied (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+def pack(params: PlantParams) -> np.ndarray:
+    """Coefficient vector ``pcoef`` read by :func:`plant_step` (includes python-control ZOH coefficients)."""
+    pc = np.zeros(NPCOEF)
+    pc[:NARM] = pack_arm(params.arm)
+    h = params.dt / params.substeps
+    pc[P_DT], pc[P_H], pc[P_NSUB] = params.dt, h, float(params.substeps)
+    lines = (params.encoders.lines1, params.encoders.lines2)
+    if any(b.width > 0.0 for b in params.backlash) and (pc[ARM_I1] <= 0.0 or pc[ARM_I2] <= 0.0):
+        raise ValueError("PlantParams.arm: with backlash the links are bodies of their own and need positive "
+                         f"inertia about their joints (got {pc[ARM_I1]!r}, {pc[ARM_I2]!r} kg m^2)")
+    for j in range(2):
+        m, n, fr, bl = params.motors[j], params.ratios[j], params.friction[j], params.backlash[j]
+        a1, b1, _, _ = zoh_coefficients(m, h)
+        o = P_MOT + j * NMOT
+        pc[o + M_AE], pc[o + M_BE] = a1, b1
+        pc[o + M_CAVG] = b1 * m.L_a / h  # mean of the ZOH current response, (1 - a1) / (alpha_1 h)
+        pc[o + M_RINV] = 1.0 / m.R_a
+        pc[o + M_KBN] = m.K_b * n
+        pc[o + M_KMN] = m.K_m * n
+        # Electrical lag correction: the armature current trails its quasi-static value by ~tau_e, which
+        # the sub-step mean above misses by ((1 - c) tau_e - c h / 2) dE/dt / R_a. dE/dt = K_b n * rotor
+        # acceleration, so the missed torque is exactly an inertia term: fold it into the rotor inertia.
+        c = pc[o + M_CAVG]
+        lag = ((1.0 - c) * m.L_a / m.R_a - c * h / 2.0) * (n * m.K_m) * (n * m.K_b) / m.R_a
+        pc[o + M_J] = n * n * m.J_m
+        pc[o + M_LAG] = lag
+        if lag >= 0.5 * n * n * m.J_m:
+            raise ValueError(f"PlantParams.motors[{j}]: electrical lag inertia {lag:.3g} kg m^2 is not small "
+                             f"against the reflected rotor inertia {n * n * m.J_m:.3g}: raise substeps")
+        pc[o + M_B] = n * n * m.B_m
+        pc[o + M_VS] = m.V_supply
+        pc[o + M_N] = n
+        pc[o + M_CPR] = 4.0 * lines[j] / (2.0 * math.pi)
+        pc[o + F_G1: o + F_G6 + 1] = (fr.g1, fr.g2, fr.g3, fr.g4, fr.g5, fr.g6)
+        pc[o + BL_RIGID] = 1.0 if bl.width == 0.0 else 0.0
+        pc[o + BL_HALF], pc[o + BL_K], pc[o + BL_C] = 0.5 * bl.width, bl.stiffness, bl.damping
+    return pc
+
+
+def initial_state(params: PlantParams, q0: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Arm at rest at link angles ``q0`` [rad], no current, backlash centred, encoders at 0."""
+    q = np.asarray(q0, dtype=np.float64)
+    if q.shape != (2,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q0 = {q0!r} must be two finite angles in rad")
+    s = np.zeros(NSTATE)
+    s[S_Q1], s[S_Q2] = q
+    s[S_Q01], s[S_Q02] = q
+    return s
+
+
+@numba.njit(cache=True, inline="always")
+def _motor_torque_coefs(pc: np.ndarray, o: int, i0: float, v: float, duty: float, direction: int,
+                        enable: bool) -> tuple[float, float, float, float, bool]:
+    """Per sub-step affine motor torque ``A - D v``, effective rotor inertia, armature voltage, open flag."""
+    emf = pc[o + M_KBN] * v
+    va = k_armature_voltage(duty, direction, enable, emf, pc[o + M_VS])
+    c = pc[o + M_CAVG]
+    if (not enable) and abs(emf) <= pc[o + M_VS]:
+        # bridge off below the rails: open circuit, the current only decays
+        return pc[o + M_KMN] * c * i0, pc[o + M_B], pc[o + M_J], va, True
+    kmn = pc[o + M_KMN]
+    a = kmn * (c * i0 + (1.0 - c) * pc[o + M_RINV] * va)
+    d = pc[o + M_B] + kmn * (1.0 - c) * pc[o + M_RINV] * pc[o + M_KBN]
+    return a, d, pc[o + M_J] - pc[o + M_LAG], va, False
+
+
+@numba.njit(cache=True, inline="always")
+def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1: float,
+                    open_circuit: bool) -> float:
+    """Exact armature current after a sub-step for a back-emf ramping from K_b n v0 to K_b n v1."""
+    if open_circuit:
+        return pc[o + M_AE] * i0
+    e0 = pc[o + M_KBN] * v0
+    e1 = pc[o + M_KBN] * v1
+    return pc[o + M_AE] * i0 + pc[o + M_BE] * (va - e0) - (1.0 - pc[o + M_CAVG]) * pc[o + M_RINV] * (e1 - e0)
+
+
+@numba.njit(cache=True, inline="always")
+def _joint_terms(pc: np.ndarray, o: int, w: float, dl: float, dd: float, a: float,
+                 d: float, jm: float) -> tuple[float, float, float]:
+    """(torque on the link, net torque on the rotor, rotor inertia to add to M) for one joint."""
+    fr = k_friction(w, pc[o + F_G1], pc[o + F_G2], pc[o + F_G3], pc[o + F_G4], pc[o + F_G5], pc[o + F_G6])
+    if pc[o + BL_RIGID] != 0.0:
+        return a - d * w - fr, 0.0, jm
+    tg = k_backlash(dl, dd, pc[o + BL_HALF], pc[o + BL_K], pc[o + BL_C])
+    return tg - fr, (a - d * (w + dd) - tg) / jm, 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def _acc(pc: np.ndarray, q1: float, q2: float, w1: float, w2: float, d1: float, d2: float, dd1: float,
+         dd2: float, a1: float, b1: float, j1: float, a2: float, b2: float,
+         j2: float) -> tuple[float, float, float, float]:
+    """Link accelerations and deflection accelerations of the coupled system."""
+    o1, o2 = P_MOT, P_MOT + NMOT
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    m11, m12, m22 = k_mass(c2, s2, pc)
+    cq1, cq2 = k_coriolis(c2, s2, w1, w2, pc)
+    g1, g2 = k_gravity(c1, s1, c12, s12, pc)
+    tl1, am1, jr1 = _joint_terms(pc, o1, w1, d1, dd1, a1, b1, j1)
+    tl2, am2, jr2 = _joint_terms(pc, o2, w2, d2, dd2, a2, b2, j2)
+    m11 += jr1
+    m22 += jr2
+    r1 = tl1 - cq1 - g1
+    r2 = tl2 - cq2 - g2
+    inv = 1.0 / (m11 * m22 - m12 * m12)
+    qa1 = (m22 * r1 - m12 * r2) * inv
+    qa2 = (m11 * r2 - m12 * r1) * inv
+    e1 = 0.0 if jr1 != 0.0 else am1 - qa1
+    e2 = 0.0 if jr2 != 0.0 else am2 - qa2
+    return qa1, qa2, e1, e2
+
+
+@numba.njit(cache=True)
+def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, duty2: float, dir2: int,
+               enable: bool, counts_out: np.ndarray) -> None:
+    """Advance the plant by one control period ``dt`` and write both encoder counts.
+
+    Parameters
+    ----------
+    state : ndarray of float64, shape (NSTATE,)
+        True plant state (``S_*`` indices), updated in place.
+    pcoef : ndarray of float64
+        From :func:`pack`.
+    duty1, duty2 : float
+        PWM duty in [0, 1] (clipped).
+    dir1, dir2 : int
+        1 = positive armature voltage, 0 = negative.
+    enable : bool
+        False = driver disabled (bridge off, see :mod:`plant.drivetrain`).
+    counts_out : ndarray of int64, shape (>= 2,)
+        Receives the x4 quadrature counts of motor 1 and motor 2 (unbounded).
+    """
+    o1, o2 = P_MOT, P_MOT + NMOT
+    h = pcoef[P_H]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    q1, q2, w1, w2 = state[S_Q1], state[S_Q2], state[S_QD1], state[S_QD2]
+    d1, d2, v1, v2 = state[S_DEL1], state[S_DEL2], state[S_DELD1], state[S_DELD2]
+    i1, i2 = state[S_I1], state[S_I2]
+    for _ in range(int(pcoef[P_NSUB])):
+        r1, r2 = w1 + v1, w2 + v2  # rotor rates (link side) at the start of the sub-step
+        ta1, td1, tj1, va1, open1 = _motor_torque_coefs(pcoef, o1, i1, r1, duty1, dir1, enable)
+        ta2, td2, tj2, va2, open2 = _motor_torque_coefs(pcoef, o2, i2, r2, duty2, dir2, enable)
+        # RK4 stage 1..4 on (q, delta) with rates (w, v) and accelerations (a, e)
+        ka1, ka2, ke1, ke2 = _acc(pcoef, q1, q2, w1, w2, d1, d2, v1, v2, ta1, td1, tj1, ta2, td2, tj2)
+        w1b, w2b, v1b, v2b = w1 + hh * ka1, w2 + hh * ka2, v1 + hh * ke1, v2 + hh * ke2
+        kb1, kb2, kf1, kf2 = _acc(pcoef, q1 + hh * w1, q2 + hh * w2, w1b, w2b, d1 + hh * v1, d2 + hh * v2,
+                                  v1b, v2b, ta1, td1, tj1, ta2, td2, tj2)
+        w1c, w2c, v1c, v2c = w1 + hh * kb1, w2 + hh * kb2, v1 + hh * kf1, v2 + hh * kf2
+        kc1, kc2, kg1, kg2 = _acc(pcoef, q1 + hh * w1b, q2 + hh * w2b, w1c, w2c, d1 + hh * v1b,
+                                  d2 + hh * v2b, v1c, v2c, ta1, td1, tj1, ta2, td2, tj2)
+        w1d, w2d, v1d, v2d = w1 + h * kc1, w2 + h * kc2, v1 + h * kg1, v2 + h * kg2
+        kd1, kd2, kh1, kh2 = _acc(pcoef, q1 + h * w1c, q2 + h * w2c, w1d, w2d, d1 + h * v1c, d2 + h * v2c,
+                                  v1d, v2d, ta1, td1, tj1, ta2, td2, tj2)
+        dq1 = h6 * (w1 + 2.0 * w1b + 2.0 * w1c + w1d)
+        dq2 = h6 * (w2 + 2.0 * w2b + 2.0 * w2c + w2d)
+        dd1 = h6 * (v1 + 2.0 * v1b + 2.0 * v1c + v1d)
+        dd2 = h6 * (v2 + 2.0 * v2b + 2.0 * v2c + v2d)
+        q1 += dq1
+        q2 += dq2
+        d1 += dd1
+        d2 += dd2
+        w1 += h6 * (ka1 + 2.0 * kb1 + 2.0 * kc1 + kd1)
+        w2 += h6 * (ka2 + 2.0 * kb2 + 2.0 * kc2 + kd2)
+        v1 += h6 * (ke1 + 2.0 * kf1 + 2.0 * kg1 + kh1)
+        v2 += h6 * (ke2 + 2.0 * kf2 + 2.0 * kg2 + kh2)
+        i1 = _current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1)
+        i2 = _current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2)
+    state[S_Q1], state[S_Q2], state[S_QD1], state[S_QD2] = q1, q2, w1, w2
+    state[S_DEL1], state[S_DEL2], state[S_DELD1], state[S_DELD2] = d1, d2, v1, v2
+    state[S_I1], state[S_I2] = i1, i2
+    n1, n2 = pcoef[o1 + M_N], pcoef[o2 + M_N]
+    th1 = n1 * (q1 - state[S_Q01] + d1)
+    th2 = n2 * (q2 - state[S_Q02] + d2)
+    state[S_TH1], state[S_TH2] = th1, th2
+    state[S_WM1], state[S_WM2] = n1 * (w1 + v1), n2 * (w2 + v2)
+    state[S_T] += pcoef[P_DT]
+    counts_out[0] = k_encoder(th1, pcoef[o1 + M_CPR])
+    counts_out[1] = k_encoder(th2, pcoef[o2 + M_CPR])
+
+
+def joint_angles(state: np.ndarray) -> tuple[float, float]:
+    """True link angles ``(q1, q2)`` [rad] of a plant state."""
+    return float(state[S_Q1]), float(state[S_Q2])
+
+
+def plant_energy(state: np.ndarray, params: PlantParams) -> float:
+    """Stored energy [J]: links + rotors kinetic, gravity, backlash springs and armature inductances."""
+    q = state[[S_Q1, S_Q2]]
+    qd = state[[S_QD1, S_QD2]]
+    m = pack_arm(params.arm)
+    m11, m12, m22 = k_mass(math.cos(q[1]), math.sin(q[1]), m)
+    e = 0.5 * (m11 * qd[0] ** 2 + 2.0 * m12 * qd[0] * qd[1] + m22 * qd[1] ** 2)
+    e += potential_energy(q, params.arm)
+    for j, (sd, sv, si) in enumerate(((S_DEL1, S_DELD1, S_I1), (S_DEL2, S_DELD2, S_I2))):
+        mot, n, bl = params.motors[j], params.ratios[j], params.backlash[j]
+        e += 0.5 * n * n * mot.J_m * (qd[j] + state[sv]) ** 2 + 0.5 * mot.L_a * state[si] ** 2
+        pen = abs(state[sd]) - 0.5 * bl.width
+        if bl.width > 0.0 and pen > 0.0:
+            e += 0.5 * bl.stiffness * pen**2
+    return float(e)
+
+
+class Robot:
+    """Convenience wrapper: one plant, ideal voltage commands in, encoder counts out.
+
+    Parameters
+    ----------
+    params : PlantParams, optional
+        Defaults to ``PlantParams.default()``.
+    q0 : tuple of float
+        Initial link angles [rad].
+    """
+
+    def __init__(self, params: PlantParams | None = None, q0: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.params = params if params is not None else PlantParams.default()
+        self.pcoef = pack(self.params)
+        self.state = initial_state(self.params, q0)
+        self.counts = np.zeros(2, dtype=np.int64)
+
+    def step(self, voltage_cmd: tuple[float, float] | np.ndarray, enable: bool = True) -> np.ndarray:
+        """Apply armature voltages [V] (saturated at +-V_supply) for one period; return the two counts."""
+        v = np.asarray(voltage_cmd, dtype=np.float64)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"voltage_cmd = {voltage_cmd!r} must be two finite voltages")
+        vs = (self.params.motors[0].V_supply, self.params.motors[1].V_supply)
+        duty = [min(abs(v[j]), vs[j]) / vs[j] for j in range(2)]
+        plant_step(self.state, self.pcoef, duty[0], int(v[0] >= 0.0), duty[1], int(v[1] >= 0.0), bool(enable),
+                   self.counts)
+        return self.counts.copy()
+
+    @property
+    def q(self) -> tuple[float, float]:
+        """True link angles [rad]."""
+        return joint_angles(self.state)
