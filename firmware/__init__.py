@@ -2,3 +2,7 @@
 
 This package never imports :mod:`plant`, :mod:`hil` or :mod:`tuning`: the chip cannot see the physics.
 """
+
+from firmware.registry import make_firmware
+
+__all__ = ["make_firmware"]

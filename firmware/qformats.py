@@ -15,6 +15,7 @@ angle error    Q24    +-128 rad           5.96e-8 rad          |e| <= 4 pi (diff
 joint rate     Q20    +-2048 rad/s        9.54e-7 rad/s        |qd| <= 64 rad/s; filtered de/dt saturates
 joint accel    Q20    +-2048 rad/s^2      9.54e-7 rad/s^2      reference qdd (|qdd| < 10 in the task)
 voltage        Q20    +-2048 V            9.54e-7 V            every voltage sum saturates, output +-24 V
+load torque    Q20    +-2048 N m          9.54e-7 N m          nominal inverse dynamics, |tau| < 5 N m
 gain (V/rad)   Q16    +-32768             1.53e-5              kp <= 2000 V/rad, kd <= 100 V s/rad,
                                                                filter coefficient b = (1-a)/dt <= 1000 1/s
 coefficient    Q24    +-128               5.96e-8              ki*dt (<= 20 V/rad), filter pole a in [0, 1)
@@ -37,6 +38,7 @@ Q_ERR = 24
 Q_RATE = 20
 Q_ACC = 20
 Q_VOLT = 20
+Q_TORQUE = 20
 Q_GAIN = 16
 Q_COEF = 24
 
@@ -70,6 +72,7 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("joint rate", Q_RATE, "rad/s", 64.0),
     Signal("joint accel", Q_ACC, "rad/s^2", 1000.0),
     Signal("voltage", Q_VOLT, "V", V_LIMIT),
+    Signal("load torque", Q_TORQUE, "N m", 50.0),
     Signal("gain", Q_GAIN, "V/rad, V s/rad, 1/s", 2000.0),
     Signal("coefficient", Q_COEF, "1", 20.0),
 )

@@ -22,3 +22,6 @@
 #define A_FROM_F32(x, q) ((void)(q), (x))
 #define A_TO_F32(a, q) ((void)(q), (a))
 #define A_RESCALE(a, qf, qt) ((void)(qf), (void)(qt), (a))
+#define A_FINITE(x) (((x) - (x)) == 0.0f)
+/* Constant: the double literal rounded to float, as np.float32(x) does in the Python A.const. */
+#define A_CONST(x, q) ((float)(x))

@@ -22,3 +22,6 @@
 #define A_FROM_F32(x, q) f32_to_iq((x), (q))
 #define A_TO_F32(a, q) iq_to_f32((a), (q))
 #define A_RESCALE(a, qf, qt) iq_rescale((a), (qf), (qt))
+#define A_FINITE(x) ((void)(x), 1)
+/* Compile-time constant like _IQ(x): truncation toward zero of x * 2^q (the Python A.const). */
+#define A_CONST(x, q) ((int64_t)((x) * (double)((int64_t)1 << (q))))

@@ -18,3 +18,5 @@
 #undef A_FROM_F32
 #undef A_TO_F32
 #undef A_RESCALE
+#undef A_FINITE
+#undef A_CONST

@@ -1,0 +1,141 @@
+"""Build ``firmware/c`` with gcc into a shared library (cached by source hash) and load it with ctypes.
+
+Used by the tests to run the C reference next to the Python routines. Flags: :data:`CFLAGS`
+(``-std=c99 -O2 -Wall -Wextra -Werror -pedantic -ffp-contract=off -fPIC``), plus
+``-fsanitize=undefined -fno-sanitize-recover`` with ``sanitize=True`` (any undefined behaviour aborts).
+The library goes to ``$DSPTWIN_CBUILD_DIR`` or ``~/.cache/dsptwin/cbuild``, named by the SHA-256 of the
+sources and flags; it is linked under a temporary name and renamed, so concurrent builds are safe.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+C_DIR = Path(__file__).resolve().parent / "c"
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-fPIC")
+SANITIZE_FLAGS = ("-fsanitize=undefined", "-fno-sanitize-recover")
+
+_LOADED: dict[tuple[Path, bool], ctypes.CDLL] = {}
+
+
+def sources() -> list[Path]:
+    """All C sources and headers of the firmware, sorted."""
+    return sorted(p for p in C_DIR.iterdir() if p.suffix in (".c", ".h"))
+
+
+def build_dir() -> Path:
+    """Directory of the cached libraries."""
+    env = os.environ.get("DSPTWIN_CBUILD_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "dsptwin" / "cbuild"
+
+
+def build(sanitize: bool = False, cc: str = "gcc", extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile ``firmware/c/*.c`` into a shared library, or return the cached one.
+
+    Parameters
+    ----------
+    sanitize : bool
+        Add UBSan (``-fsanitize=undefined -fno-sanitize-recover``).
+    cc : str
+        Compiler executable.
+    extra_flags : tuple of str
+        Further compiler flags (part of the cache key).
+
+    Returns
+    -------
+    Path
+        The shared library.
+
+    Raises
+    ------
+    RuntimeError
+        If the compiler is missing or the build fails (with the compiler's messages).
+    """
+    if shutil.which(cc) is None:
+        raise RuntimeError(f"C compiler {cc!r} not found: install gcc to build firmware/c")
+    flags = CFLAGS + (SANITIZE_FLAGS if sanitize else ()) + tuple(extra_flags)
+    h = hashlib.sha256(" ".join((cc,) + flags).encode())
+    for p in sources():
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    out_dir = build_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / f"libdsptwin_fw_{h.hexdigest()[:20]}.so"
+    if lib.exists():
+        return lib
+    c_files = [str(p) for p in sources() if p.suffix == ".c"]
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+    os.close(fd)
+    cmd = [cc, *flags, "-shared", "-I", str(C_DIR), *c_files, "-o", tmp, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        raise RuntimeError(f"building firmware/c failed:\n{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
+    os.replace(tmp, lib)
+    return lib
+
+
+_I64 = ctypes.c_int64
+_I32 = ctypes.c_int32
+_F32 = ctypes.c_float
+_P = ctypes.c_void_p
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    sigs = {
+        "f32_expf": ([_F32], _F32), "f32_sinf": ([_F32], _F32), "f32_cosf": ([_F32], _F32),
+        "f32_atanf": ([_F32], _F32), "f32_atan2f": ([_F32, _F32], _F32), "f32_sqrtf": ([_F32], _F32),
+        "f32_ldexpf": ([_F32, _I32], _F32),
+        "model_feedforward": ([_P] + [_F32] * 6 + [_P], None),
+        "traj_reference": ([_P, _I64, _P], None),
+        "traj_ik": ([_P, _F32, _F32, _P, _P], None),
+        "qep_counts": ([_I64], _I64), "qep_in_range": ([_I32, _I64], _I32),
+        "qep_angle_iq": ([_I32, _I64], _I64), "qep_angle_f32": ([_I32, _I64], _F32),
+        "pwm_from_volts_iq": ([_I64, _P, _P], None), "pwm_from_volts_f32": ([_F32, _P, _P], None),
+        "periph_constants": ([_P], None), "periph_constants_f32": ([_P], None),
+        "pid_run_iq": ([_P] * 5, None), "pid_run_f32": ([_P] * 5, None),
+        "isr_run_iq": ([_P, _P, _I32, _P, _I64, _I64, _I32, _P, _P, _P, _P], None),
+        "isr_run_f32": ([_P, _P, _I32, _P, _I64, _I64, _I32, _P, _P, _P, _P], None),
+        "isr_run_trace_iq": ([_P, _P, _I32, _P, _I64, _P, _P, _P, _P, _P, _P, _P], None),
+        "isr_run_trace_f32": ([_P, _P, _I32, _P, _I64, _P, _P, _P, _P, _P, _P, _P], None),
+        "iqt_mpy": ([_I64, _I64, _I32], _I64), "iqt_rmpy": ([_I64, _I64, _I32], _I64),
+        "iqt_rsmpy": ([_I64, _I64, _I32], _I64), "iqt_smpy": ([_I64, _I64, _I32], _I64),
+        "iqt_div": ([_I64, _I64, _I32], _I64), "iqt_add": ([_I64, _I64], _I64),
+        "iqt_sub": ([_I64, _I64], _I64), "iqt_adds": ([_I64, _I64], _I64), "iqt_subs": ([_I64, _I64], _I64),
+        "iqt_from_f32": ([_F32, _I32], _I64), "iqt_to_f32": ([_I64, _I32], _F32),
+    }
+    for name, (args, res) in sigs.items():
+        fn = getattr(lib, name)
+        fn.argtypes = args
+        fn.restype = res
+
+
+def load(sanitize: bool = False) -> ctypes.CDLL:
+    """Build (if needed) and load the firmware C library, with ctypes signatures declared."""
+    path = build(sanitize=sanitize)
+    key = (path, sanitize)
+    if key not in _LOADED:
+        lib = ctypes.CDLL(str(path))
+        _declare(lib)
+        _LOADED[key] = lib
+    return _LOADED[key]
+
+
+def ptr(arr: np.ndarray) -> int:
+    """Address of a C-contiguous numpy array, for the ``void *`` arguments."""
+    if not arr.flags.c_contiguous:
+        raise ValueError("array must be C-contiguous")
+    return arr.ctypes.data
+
+
+def fn_ptr(lib: ctypes.CDLL, name: str) -> int:
+    """Address of a C function (e.g. a controller step passed to ``isr_run_*``)."""
+    return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value

@@ -1,0 +1,201 @@
+"""The control ISR: one call = one 1 ms period, generic over the controller and the arithmetic.
+
+Sequence per call: fault-clear request -> eQEP (QPOSCNT -> int32 counts -> joint angles) with the
+watchdog and range checks -> on-chip trajectory reference at tick ``k`` and computed-torque feed-forward
+(both float32, :mod:`firmware.trajectory`, :mod:`firmware.model`) -> conversion into the controller's
+arithmetic -> controller step -> output saturation and finiteness check -> ePWM compare + direction.
+
+Controller step signature (what a controller factory ``make_step(A)`` must return, e.g.
+:func:`firmware.pid.make_pid_step`)::
+
+    step(cs, gains, ref, qm, out) -> None
+
+- ``cs``: the controller's own state, ``ctrl_state[N_ISR:]`` (``A.dtype``). Its reset/initial state is ALL
+  ZEROS (the ISR zeroes it on a fault clear; use a "primed" flag that is 0 after reset if the first call
+  must behave differently).
+- ``gains``: the encoded gain array (``A.dtype``), from the controller's ``encode_gains``.
+- ``ref``: ``ctrl_state[REF_Q1:REF_Q1 + N_REF]``, read-only: ``REF_Q1, REF_Q2`` desired joint angles (Q24),
+  ``REF_QD1, REF_QD2`` rates (Q20), ``REF_QDD1, REF_QDD2`` accelerations (Q20), ``REF_FF1, REF_FF2``
+  feed-forward voltages of eq. (6, 7) (Q20 V), ``REF_TAU1, REF_TAU2`` joint load torques of the nominal
+  inverse dynamics on the desired motion (Q20 N m). Float32 in the float arithmetic.
+  (``ref`` starts at index 0 of ``ctrl_state``, so ``ref[REF_*]`` is right.)
+- ``qm``: ``ctrl_state[QM_Q1:QM_Q1 + 2]``: measured joint angles (Q24), as ``qm[0], qm[1]``.
+- ``out``: ``ctrl_state[OUT_V1:OUT_V1 + 2]``: write the two motor voltages (Q20 V) to ``out[0], out[1]``; the
+  ISR saturates them to +-24 V again and latches a fault if one is not finite. Numba does not check bounds:
+  index the views only with 0 .. len - 1.
+
+``sys_state`` (int64[N_SYS]): ``SYS_K`` tick, ``SYS_STATE`` (:data:`STATE_RUN` / :data:`STATE_FAULT`),
+``SYS_FAULT`` latched fault bits (:data:`FAULT_WATCHDOG` = 1: no valid encoder sample for
+:data:`WATCHDOG_TICKS` periods; :data:`FAULT_RANGE` = 2: a count beyond the angle limit;
+:data:`FAULT_NONFINITE` = 4: a non-finite reference, feed-forward or controller output), ``SYS_MISS``
+consecutive periods without a sample, ``SYS_OVERRUN`` (always 0: the twin has no timing model),
+``SYS_CLEAR`` pending clear request, ``SYS_C1, SYS_C2`` last valid signed counts (held while samples are
+missing). In the safe state the ISR writes 0 V (cmp 0, dir 0) until :func:`request_fault_clear`; the clear
+takes effect at the next call and resets the controller state (bumpless restart from the current tick).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware import peripherals as P
+from firmware import qformats as Q
+from firmware.arith import Arith
+from firmware.kernel import kernel
+from firmware.model import MODEL, feedforward
+from firmware.trajectory import reference
+
+(REF_Q1, REF_Q2, REF_QD1, REF_QD2, REF_QDD1, REF_QDD2, REF_FF1, REF_FF2, REF_TAU1, REF_TAU2,
+ QM_Q1, QM_Q2, OUT_V1, OUT_V2) = range(14)
+N_REF = 10
+N_ISR = 14
+
+SYS_K, SYS_STATE, SYS_FAULT, SYS_MISS, SYS_OVERRUN, SYS_CLEAR, SYS_C1, SYS_C2 = range(8)
+N_SYS = 8
+STATE_RUN = 1
+STATE_FAULT = 2
+FAULT_WATCHDOG = 1
+FAULT_RANGE = 2
+FAULT_NONFINITE = 4
+WATCHDOG_TICKS = 20
+N_PWM = 4
+N_DBG = 8
+
+
+def new_sys_state() -> np.ndarray:
+    """Power-up system state: tick 0, running, no fault, counts 0."""
+    s = np.zeros(N_SYS, dtype=np.int64)
+    s[SYS_STATE] = STATE_RUN
+    return s
+
+
+def request_fault_clear(sys_state: np.ndarray) -> None:
+    """Ask the ISR to leave the latched safe state at its next call (if the inputs are valid again)."""
+    sys_state[SYS_CLEAR] = 1
+
+
+def status(sys_state: np.ndarray) -> tuple[int, int, int]:
+    """``(state, fault_flags, overruns)`` for the CAN status frame."""
+    return int(sys_state[SYS_STATE]), int(sys_state[SYS_FAULT]), int(sys_state[SYS_OVERRUN])
+
+
+@kernel
+def _finite(x):
+    """False for NaN and +-inf (always True for integer registers)."""
+    return (x - x) == 0
+
+
+def make_isr(make_step, A: Arith, n_ctrl: int, model: np.ndarray = MODEL):
+    """Compile the ISR for controller factory ``make_step`` in arithmetic ``A``.
+
+    Parameters
+    ----------
+    make_step : callable
+        ``make_step(A) -> step`` with the step signature of the module docstring.
+    A : Arith
+        :data:`firmware.arith.IQ` or :data:`firmware.arith.F32`.
+    n_ctrl : int
+        Length of the controller's own state; ``ctrl_state`` has ``N_ISR + n_ctrl`` elements.
+    model : np.ndarray[float32]
+        Firmware model data (captured as a constant).
+
+    Returns
+    -------
+    kernel ``isr(sys_state, ctrl_state, gains, qposcnt1, qposcnt2, rx_ok, pwm_out, dbg)``
+    """
+    step = kernel(make_step(A))
+    counts_to_angle = P.make_counts_to_angle(A)
+    volts_to_pwm = P.make_volts_to_pwm(A)
+    load, store, from_f32, to_f32, sat = A.load, A.store, A.from_f32, A.to_f32, A.sat
+    vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
+    vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
+    zero = A.const(0.0, 0)
+    n_total = N_ISR + int(n_ctrl)
+    mdl = np.ascontiguousarray(model, dtype=np.float32)
+    rpc1, rpc2 = P.RPC_F32
+
+    def isr(sys_state, ctrl_state, gains, qposcnt1, qposcnt2, rx_ok, pwm_out, dbg):
+        k = sys_state[SYS_K]
+        if sys_state[SYS_CLEAR] != 0:
+            sys_state[SYS_CLEAR] = 0
+            if sys_state[SYS_STATE] == STATE_FAULT:
+                sys_state[SYS_STATE] = STATE_RUN
+                sys_state[SYS_FAULT] = 0
+                sys_state[SYS_MISS] = 0
+                for i in range(N_ISR, n_total):
+                    store(ctrl_state, i, zero)
+        new_fault = 0
+        if rx_ok:
+            c1 = P.qposcnt_to_counts(qposcnt1)
+            c2 = P.qposcnt_to_counts(qposcnt2)
+            sys_state[SYS_MISS] = 0
+            sys_state[SYS_C1] = c1
+            sys_state[SYS_C2] = c2
+        else:
+            c1 = sys_state[SYS_C1]
+            c2 = sys_state[SYS_C2]
+            sys_state[SYS_MISS] = sys_state[SYS_MISS] + 1
+            if sys_state[SYS_MISS] >= WATCHDOG_TICKS:
+                new_fault |= FAULT_WATCHDOG
+        in_range = P.counts_in_range(0, c1) and P.counts_in_range(1, c2)
+        if not in_range:
+            new_fault |= FAULT_RANGE
+        rq1, rq2, rqd1, rqd2, rqdd1, rqdd2 = reference(mdl, k)
+        ff1, ff2, tau1, tau2 = feedforward(mdl, rq1, rq2, rqd1, rqd2, rqdd1, rqdd2)
+        if not (_finite(rq1) and _finite(rq2) and _finite(rqd1) and _finite(rqd2) and _finite(rqdd1)
+                and _finite(rqdd2) and _finite(ff1) and _finite(ff2) and _finite(tau1) and _finite(tau2)):
+            new_fault |= FAULT_NONFINITE
+        v1 = zero
+        v2 = zero
+        if in_range:
+            qm1 = to_f32(counts_to_angle(0, c1), Q.Q_ANGLE)
+            qm2 = to_f32(counts_to_angle(1, c2), Q.Q_ANGLE)
+        else:
+            qm1 = np.float32(c1) * rpc1
+            qm2 = np.float32(c2) * rpc2
+        if new_fault == 0 and sys_state[SYS_STATE] == STATE_RUN:
+            store(ctrl_state, QM_Q1, counts_to_angle(0, c1))
+            store(ctrl_state, QM_Q2, counts_to_angle(1, c2))
+            store(ctrl_state, REF_Q1, from_f32(rq1, Q.Q_ANGLE))
+            store(ctrl_state, REF_Q2, from_f32(rq2, Q.Q_ANGLE))
+            store(ctrl_state, REF_QD1, from_f32(rqd1, Q.Q_RATE))
+            store(ctrl_state, REF_QD2, from_f32(rqd2, Q.Q_RATE))
+            store(ctrl_state, REF_QDD1, from_f32(rqdd1, Q.Q_ACC))
+            store(ctrl_state, REF_QDD2, from_f32(rqdd2, Q.Q_ACC))
+            store(ctrl_state, REF_FF1, from_f32(ff1, Q.Q_VOLT))
+            store(ctrl_state, REF_FF2, from_f32(ff2, Q.Q_VOLT))
+            store(ctrl_state, REF_TAU1, from_f32(tau1, Q.Q_TORQUE))
+            store(ctrl_state, REF_TAU2, from_f32(tau2, Q.Q_TORQUE))
+            step(ctrl_state[N_ISR:], gains, ctrl_state[REF_Q1:REF_Q1 + N_REF], ctrl_state[QM_Q1:QM_Q1 + 2],
+                 ctrl_state[OUT_V1:OUT_V1 + 2])
+            v1 = load(ctrl_state, OUT_V1)
+            v2 = load(ctrl_state, OUT_V2)
+            if not (_finite(v1) and _finite(v2)):
+                new_fault |= FAULT_NONFINITE
+                v1 = zero
+                v2 = zero
+            v1 = sat(v1, vmin, vmax)
+            v2 = sat(v2, vmin, vmax)
+        if new_fault != 0:
+            sys_state[SYS_STATE] = STATE_FAULT
+            sys_state[SYS_FAULT] = sys_state[SYS_FAULT] | new_fault
+        if sys_state[SYS_STATE] == STATE_FAULT:
+            v1 = zero
+            v2 = zero
+        cmp1, dir1 = volts_to_pwm(v1)
+        cmp2, dir2 = volts_to_pwm(v2)
+        pwm_out[0] = cmp1
+        pwm_out[1] = dir1
+        pwm_out[2] = cmp2
+        pwm_out[3] = dir2
+        dbg[0] = rq1
+        dbg[1] = rq2
+        dbg[2] = qm1
+        dbg[3] = qm2
+        dbg[4] = to_f32(v1, Q.Q_VOLT)
+        dbg[5] = to_f32(v2, Q.Q_VOLT)
+        dbg[6] = np.float32(sys_state[SYS_FAULT])
+        dbg[7] = np.float32(sys_state[SYS_STATE])
+        sys_state[SYS_K] = k + 1
+
+    return kernel(isr)

@@ -1,0 +1,122 @@
+"""PID on the joint error (eq. 5) + computed-torque feed-forward (eq. 6, 7), one source, two arithmetics.
+
+Per joint, one call = one period ``dt`` (1 ms)::
+
+    e   = q_d - q_m                                            (angle error, Q24)
+    d_k = a d_{k-1} + b (e_k - e_{k-1})                        (filtered de/dt, Q20 rad/s)
+    u   = kp e + I_{k-1} + kd d_k + v_ff                       (saturating sums, Q20 V)
+    v   = sat(u, -24 V, +24 V)
+    I_k = sat(I_{k-1} + ki dt e_k, -24 V, +24 V)   unless the output is saturated and e drives it further
+
+- Derivative on the error (as eq. 5 writes it) through a first-order low-pass of corner frequency ``fc``,
+  discretised by backward Euler: ``a = tau / (tau + dt)``, ``b = (1 - a) / dt``, ``tau = 1 / (2 pi fc)``.
+- Integrator: forward Euler, stored in volts (``ki dt`` is one coefficient), anti-windup by conditional
+  integration (clamping): the integrator holds when ``u >= +24 V`` and ``e > 0`` or ``u <= -24 V`` and
+  ``e < 0``, and is itself clamped to +-24 V.
+- Bumpless reset: the reset state is all zeros with the "primed" flag clear; the first call after a reset
+  sets ``e_{k-1} = e_k`` (no derivative kick) and starts from ``I = 0``.
+
+State per joint (``ctrl_state[j * NPJ + ...]``, dtype of the arithmetic): ``X_I`` (V, Q20), ``X_EPREV``
+(rad, Q24), ``X_D`` (rad/s, Q20), ``X_PRIMED`` (0/1). Gains per joint (``gains[j * NGJ + ...]``): ``G_KP``
+(V/rad, Q16), ``G_KIDT`` (V/rad per tick, Q24), ``G_KD`` (V s/rad, Q16), ``G_FA`` (Q24), ``G_FB`` (1/s, Q16).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware import qformats as Q
+from firmware.arith import Arith
+from firmware.isr import REF_FF1, REF_Q1
+
+X_I, X_EPREV, X_D, X_PRIMED = range(4)
+NPJ = 4
+N_STATE = 2 * NPJ
+G_KP, G_KIDT, G_KD, G_FA, G_FB = range(5)
+NGJ = 5
+N_GAINS = 2 * NGJ
+
+GAIN_NAMES = ("kp1", "ki1", "kd1", "kp2", "ki2", "kd2")
+DEFAULT_GAINS = np.array([150.0, 300.0, 2.0, 150.0, 300.0, 2.0])
+GAIN_LO = np.zeros(6)
+GAIN_HI = np.array([2000.0, 20000.0, 50.0, 2000.0, 20000.0, 50.0])
+DEFAULT_FC_HZ = 50.0
+DT_S = 1e-3
+
+GAIN_Q = (Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN)
+
+SH_P = Q.Q_ERR + Q.Q_GAIN - Q.Q_VOLT  # e * kp -> V
+SH_I = Q.Q_ERR + Q.Q_COEF - Q.Q_VOLT  # e * ki dt -> V
+SH_D = Q.Q_RATE + Q.Q_GAIN - Q.Q_VOLT  # d * kd -> V
+SH_FA = Q.Q_COEF  # d * a -> d
+SH_FB = Q.Q_ERR + Q.Q_GAIN - Q.Q_RATE  # delta e * b -> rate
+
+
+def filter_coefficients(fc_hz: float, dt: float = DT_S) -> tuple[float, float]:
+    """Backward-Euler coefficients ``(a, b)`` of the derivative filter; ``0 < fc_hz <= 1 / (2 dt)``."""
+    if not 0.0 < fc_hz <= 0.5 / dt:
+        raise ValueError(f"fc_hz = {fc_hz} is outside the allowed range (0, {0.5 / dt}]")
+    tau = 1.0 / (2.0 * np.pi * fc_hz)
+    a = tau / (tau + dt)
+    return a, (1.0 - a) / dt
+
+
+def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ) -> np.ndarray:
+    """Gain array of ``A.dtype`` from ``(kp1, ki1, kd1, kp2, ki2, kd2)`` in SI units.
+
+    Raises
+    ------
+    ValueError
+        Naming the gain, its value and the allowed range, for a wrong length, NaN or out-of-range value.
+    """
+    v = np.asarray(values_si, dtype=np.float64)
+    if v.shape != (6,):
+        raise ValueError(f"gains must have shape (6,) for {GAIN_NAMES}, got {v.shape}")
+    for name, x, lo, hi in zip(GAIN_NAMES, v, GAIN_LO, GAIN_HI, strict=True):
+        if not lo <= x <= hi:
+            raise ValueError(f"gain {name} = {x} is outside the allowed range [{lo}, {hi}]")
+    a, b = filter_coefficients(fc_hz)
+    si = []
+    for j in range(2):
+        kp, ki, kd = v[3 * j: 3 * j + 3]
+        si += [kp, ki * DT_S, kd, a, b]
+    return A.encode(si, GAIN_Q * 2)
+
+
+def make_pid_step(A: Arith):
+    """PID + feed-forward step in arithmetic ``A`` (step signature of :mod:`firmware.isr`)."""
+    load, store = A.load, A.store
+    adds, subs, rsmpy, sat = A.adds, A.subs, A.rsmpy, A.sat
+    vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
+    vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
+    zero = A.const(0.0, 0)
+    one = A.const(1.0, 0)
+
+    def step(cs, gains, ref, qm, out):
+        for j in range(2):
+            x = j * NPJ
+            g = j * NGJ
+            e = subs(load(ref, REF_Q1 + j), load(qm, j))
+            if load(cs, x + X_PRIMED) == zero:
+                e_prev = e
+                d = zero
+                integ = zero
+                store(cs, x + X_PRIMED, one)
+            else:
+                e_prev = load(cs, x + X_EPREV)
+                d = load(cs, x + X_D)
+                integ = load(cs, x + X_I)
+            d = adds(rsmpy(d, load(gains, g + G_FA), SH_FA),
+                     rsmpy(subs(e, e_prev), load(gains, g + G_FB), SH_FB))
+            u = adds(rsmpy(e, load(gains, g + G_KP), SH_P), integ)
+            u = adds(u, rsmpy(d, load(gains, g + G_KD), SH_D))
+            u = adds(u, load(ref, REF_FF1 + j))
+            v = sat(u, vmin, vmax)
+            if not ((u >= vmax and e > zero) or (u <= vmin and e < zero)):
+                integ = sat(adds(integ, rsmpy(e, load(gains, g + G_KIDT), SH_I)), vmin, vmax)
+            store(cs, x + X_I, integ)
+            store(cs, x + X_EPREV, e)
+            store(cs, x + X_D, d)
+            store(out, j, v)
+
+    return step
