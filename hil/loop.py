@@ -1,0 +1,285 @@
+"""The direct closed loop: firmware ISR and plant step called in one process, single run or batched.
+
+Order of one control period ``k`` (the same order the CAN transport keeps, so both give identical bits)::
+
+    counts(k)  = encoder counts the plant produced at the end of period k-1 (0 at power-up)
+    pwm(k)     = firmware ISR(counts(k))            compare value + direction per motor
+    plant step over period k with duty = cmp / TBPRD  -> counts(k+1)
+
+The tracking error of period ``k`` is the desired joint angle the ISR used in period ``k`` against the true
+link angle at the sampling instant of period ``k`` (the plant state that produced ``counts(k)``).
+
+The per-tick body is one kernel (:func:`_make_tick`) shared by the recording run and by the batched cost run,
+so a batched run over many gain sets gives, for each row, exactly the bits of the single run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numba
+import numpy as np
+
+from firmware.registry import Firmware
+from plant.robot import S_Q1, S_Q2, PlantParams, initial_state, pack, plant_step
+
+#: Cost given to a run stopped early (diverged or saturated for too long), plus the fraction not run.
+PENALTY_COST = 1.0e3
+
+#: Indices of the per-tick record written by the loop kernels.
+R_QD1, R_QD2, R_Q1, R_Q2, R_QM1, R_QM2, R_V1, R_V2, R_FAULT = range(9)
+N_RECORD = 9
+
+#: Early-stop reasons reported per run.
+STOP_NONE, STOP_DIVERGED, STOP_SATURATED = 0, 1, 2
+STOP_NAMES = {STOP_NONE: "completed", STOP_DIVERGED: "diverged", STOP_SATURATED: "saturated"}
+
+
+@dataclass(frozen=True)
+class EarlyStop:
+    """When a run is hopeless and should stop with a penalty cost instead of burning time.
+
+    Attributes
+    ----------
+    max_error_rad : float
+        Stop when the tracking error of either joint exceeds this (rad).
+    max_saturated_s : float
+        Stop when either motor voltage has been at the supply limit continuously for this long (s).
+    v_limit : float
+        The voltage magnitude counted as saturated (V).
+    """
+
+    max_error_rad: float = 0.5
+    max_saturated_s: float = 2.0
+    v_limit: float = 24.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_error_rad", "max_saturated_s", "v_limit"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"EarlyStop.{name} = {value!r}: must be finite and > 0")
+
+
+@dataclass
+class Trace:
+    """Everything one direct run records, one row per control period.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Sampling instants (s).
+    q_des, q_true, q_meas : ndarray, shape (N, 2)
+        Desired, true (plant) and measured (eQEP, as the firmware sees it) joint angles (rad).
+    volts : ndarray, shape (N, 2)
+        Voltages commanded by the firmware (V).
+    fault : ndarray, shape (N,)
+        Firmware fault flags per period.
+    stop_reason : str
+        ``completed``, ``diverged`` or ``saturated``.
+    """
+
+    t: np.ndarray
+    q_des: np.ndarray
+    q_true: np.ndarray
+    q_meas: np.ndarray
+    volts: np.ndarray
+    fault: np.ndarray
+    stop_reason: str = "completed"
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error q_des - q_true (rad), shape (N, 2)."""
+        return self.q_des - self.q_true
+
+
+@lru_cache(maxsize=None)
+def _make_tick(isr, step):
+    """Build the kernel of one control period for one firmware ISR and one plant step."""
+
+    def tick(sys_state, ctrl_state, gains, pstate, pcoef, counts, pwm, dbg, inv_tbprd, rec):
+        # Sample the true state first: it is the state that produced counts(k).
+        rec[R_Q1] = pstate[S_Q1]
+        rec[R_Q2] = pstate[S_Q2]
+        # eQEP position counters are 32-bit and wrap.
+        isr(sys_state, ctrl_state, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, True, pwm, dbg)
+        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], True, counts)
+        rec[R_QD1] = dbg[0]
+        rec[R_QD2] = dbg[1]
+        rec[R_QM1] = dbg[2]
+        rec[R_QM2] = dbg[3]
+        rec[R_V1] = dbg[4]
+        rec[R_V2] = dbg[5]
+        rec[R_FAULT] = dbg[6]
+
+    return numba.njit(nogil=True)(tick)
+
+
+@lru_cache(maxsize=None)
+def _make_run(isr, step):
+    """Build the single-run kernel (records every period) and the batched cost kernel."""
+    tick = _make_tick(isr, step)
+
+    def run_one(sys_state, ctrl_state, gains, pstate, pcoef, n_ticks, inv_tbprd, record, limits, cost_out):
+        """Run up to n_ticks periods; returns (ticks run, stop reason); cost_out[0] = MRSE (deg)."""
+        counts = np.zeros(2, np.int64)
+        pwm = np.zeros(4, np.int64)
+        dbg = np.zeros(8, np.float32)
+        rec = np.zeros(N_RECORD, np.float64)
+        max_err, max_sat_ticks, v_lim = limits[0], limits[1], limits[2]
+        sat1 = 0
+        sat2 = 0
+        acc = 0.0
+        reason = STOP_NONE
+        k = 0
+        while k < n_ticks:
+            tick(sys_state, ctrl_state, gains, pstate, pcoef, counts, pwm, dbg, inv_tbprd, rec)
+            if record.shape[0] > 0:
+                record[k, :] = rec
+            e1 = rec[R_QD1] - rec[R_Q1]
+            e2 = rec[R_QD2] - rec[R_Q2]
+            acc += math.sqrt(e1 * e1 + e2 * e2)
+            k += 1
+            sat1 = sat1 + 1 if abs(rec[R_V1]) >= v_lim else 0
+            sat2 = sat2 + 1 if abs(rec[R_V2]) >= v_lim else 0
+            if not (abs(e1) <= max_err and abs(e2) <= max_err):  # also catches NaN
+                reason = STOP_DIVERGED
+                break
+            if sat1 >= max_sat_ticks or sat2 >= max_sat_ticks:
+                reason = STOP_SATURATED
+                break
+        mrse_deg = acc / k * (180.0 / math.pi)
+        if reason == STOP_NONE:
+            cost_out[0] = mrse_deg
+        else:
+            cost_out[0] = PENALTY_COST * (1.0 + (n_ticks - k) / n_ticks)
+        return k, reason
+
+    run_one_jit = numba.njit(nogil=True)(run_one)
+
+    def run_batch(sys_states, ctrl_states, gains, pstates, pcoef, n_ticks, inv_tbprd, limits, costs, ticks,
+                  reasons):
+        empty = np.zeros((0, N_RECORD), np.float64)
+        for p in numba.prange(gains.shape[0]):
+            k, reason = run_one_jit(sys_states[p], ctrl_states[p], gains[p], pstates[p], pcoef, n_ticks,
+                                    inv_tbprd, empty, limits, costs[p:p + 1])
+            ticks[p] = k
+            reasons[p] = reason
+
+    return run_one_jit, numba.njit(nogil=True, parallel=True)(run_batch)
+
+
+def _limits(early_stop: EarlyStop, dt: float) -> np.ndarray:
+    return np.array([early_stop.max_error_rad, round(early_stop.max_saturated_s / dt), early_stop.v_limit])
+
+
+def _check_seconds(seconds: float, dt: float) -> int:
+    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
+        raise ValueError(f"seconds = {seconds!r}: must be in (0, 3600]")
+    return int(round(seconds / dt))
+
+
+def simulate(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantParams | None = None,
+             seconds: float = 28.0, early_stop: EarlyStop | None = None) -> Trace:
+    """Run the closed loop once, in process, recording every control period.
+
+    Parameters
+    ----------
+    fw : Firmware
+        The firmware build (controller + arithmetic), from :func:`firmware.make_firmware`.
+    gains : array_like of float, optional
+        Tunable gains in SI units (order ``fw.gain_names``); default ``fw.default_gains``.
+    plant_params : PlantParams, optional
+        The plant; default :meth:`PlantParams.default` (no payload).
+    seconds : float
+        Simulated time (s), 28 s is the study's task.
+    early_stop : EarlyStop, optional
+        Stop criteria; default :class:`EarlyStop` ().
+
+    Returns
+    -------
+    Trace
+        The recorded run (shorter than ``seconds`` when it stopped early).
+    """
+    plant_params = plant_params or PlantParams.default()
+    early_stop = early_stop or EarlyStop()
+    dt = plant_params.dt
+    n_ticks = _check_seconds(seconds, dt)
+    gains_si = fw.default_gains if gains is None else np.asarray(gains, dtype=np.float64)
+    encoded = fw.encode_gains(gains_si)
+    sys_state, ctrl_state = fw.new_state()
+    pstate = initial_state(plant_params)
+    pcoef = pack(plant_params)
+    record = np.zeros((n_ticks, N_RECORD), np.float64)
+    cost = np.zeros(1)
+    run_one, _ = _make_run(fw.isr, plant_step)
+    k, reason = run_one(sys_state, ctrl_state, encoded, pstate, pcoef, n_ticks, 1.0 / fw.tbprd, record,
+                        _limits(early_stop, dt), cost)
+    record = record[:k]
+    return Trace(
+        t=np.arange(k) * dt,
+        q_des=record[:, [R_QD1, R_QD2]],
+        q_true=record[:, [R_Q1, R_Q2]],
+        q_meas=record[:, [R_QM1, R_QM2]],
+        volts=record[:, [R_V1, R_V2]],
+        fault=record[:, R_FAULT].astype(np.int64),
+        stop_reason=STOP_NAMES[int(reason)],
+        meta={"controller": fw.controller, "arith": fw.arith, "mrse_deg_loop": float(cost[0]),
+              "dt": dt, "payload_kg": plant_params.arm.payload},
+    )
+
+
+@dataclass
+class BatchResult:
+    """Outcome of a batched run: one entry per gain set."""
+
+    costs: np.ndarray
+    ticks: np.ndarray
+    stop_reasons: list[str]
+
+
+def simulate_batch(fw: Firmware, gains: np.ndarray, plant_params: PlantParams | None = None,
+                   seconds: float = 28.0, early_stop: EarlyStop | None = None) -> BatchResult:
+    """Run the closed loop for many gain sets at once (numba ``prange`` over the sets).
+
+    Parameters
+    ----------
+    fw : Firmware
+        The firmware build.
+    gains : ndarray, shape (P, n_gains)
+        One row of SI gains per run.
+    plant_params : PlantParams, optional
+        The plant shared by all runs.
+    seconds : float
+        Simulated time per run (s).
+    early_stop : EarlyStop, optional
+        Stop criteria.
+
+    Returns
+    -------
+    BatchResult
+        ``costs`` = MRSE in degrees per run, or the penalty ``PENALTY_COST * (1 + fraction not run)`` for
+        runs stopped early.
+    """
+    plant_params = plant_params or PlantParams.default()
+    early_stop = early_stop or EarlyStop()
+    gains = np.atleast_2d(np.asarray(gains, dtype=np.float64))
+    if gains.shape[1] != len(fw.gain_names):
+        raise ValueError(f"gains has {gains.shape[1]} columns: expected {len(fw.gain_names)} "
+                         f"({', '.join(fw.gain_names)})")
+    n_ticks = _check_seconds(seconds, plant_params.dt)
+    n = gains.shape[0]
+    encoded = np.stack([fw.encode_gains(row) for row in gains])
+    states = [fw.new_state() for _ in range(n)]
+    sys_states = np.stack([s[0] for s in states])
+    ctrl_states = np.stack([s[1] for s in states])
+    pstates = np.stack([initial_state(plant_params) for _ in range(n)])
+    costs = np.zeros(n)
+    ticks = np.zeros(n, np.int64)
+    reasons = np.zeros(n, np.int64)
+    _, run_batch = _make_run(fw.isr, plant_step)
+    run_batch(sys_states, ctrl_states, encoded, pstates, pack(plant_params), n_ticks, 1.0 / fw.tbprd,
+              _limits(early_stop, plant_params.dt), costs, ticks, reasons)
+    return BatchResult(costs=costs, ticks=ticks, stop_reasons=[STOP_NAMES[int(r)] for r in reasons])
