@@ -22,8 +22,8 @@ from pathlib import Path
 
 import can
 import numpy as np
-from firmware.registry import Firmware, make_firmware
 
+from firmware.registry import Firmware, make_firmware
 from hil.bus import open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
@@ -140,7 +140,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             windows: Mapping[str, Sequence[Window]] | None = None, sensor_faults: Iterable[SensorFault] = (),
             seed: int = 0, log: str | Path | None = None, clear_fault_at: Iterable[float] = (),
             cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
-            rx_timeout_s: float | None = None) -> CanRun:
+            rx_timeout_s: float | None = None, rt_priority: int | None = None) -> CanRun:
     """Run firmware node and plant node in one process over one bus configuration.
 
     Parameters
@@ -177,6 +177,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     rx_timeout_s : float, optional
         How long each node waits for the other's frame (default 0 on the virtual bus, else 50 ms in lockstep
         and 0.4 periods in real time).
+    rt_priority : int, optional
+        Realtime mode: SCHED_FIFO at this priority when permitted (see :class:`hil.pacing.Realtime`).
 
     Returns
     -------
@@ -211,7 +213,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         pln = PlantNode(pl_bus, plant_params, fw.tbprd, n_record=n,
                         cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors)
         clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
-        pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" else Lockstep()
+        pacer = Realtime(n, dt, overrun_budget, rt_priority=rt_priority) if mode == "realtime" else Lockstep()
         ticks, stopped = 0, "completed"
         pacer.start()
         try:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import time
 
 import numpy as np
@@ -56,12 +57,15 @@ class Realtime(Lockstep):
         Overruns tolerated before the run is stopped (default: 0.1 % of ``n_ticks``, at least 1).
     spin_s : float
         Busy-wait this long before each deadline (s); the rest is slept.
+    rt_priority : int, optional
+        Run under ``SCHED_FIFO`` at this priority (1..99) when the OS allows it (Linux, root or
+        CAP_SYS_NICE); whether it was applied is in the summary (``rt_scheduler``).
     """
 
     mode = "realtime"
 
     def __init__(self, n_ticks: int, period: float = 1e-3, overrun_budget: int | None = None,
-                 spin_s: float = 3e-4) -> None:
+                 spin_s: float = 3e-4, rt_priority: int | None = None) -> None:
         if not (isinstance(n_ticks, int) and n_ticks >= 1):
             raise ValueError(f"n_ticks = {n_ticks!r}: must be an integer >= 1")
         if not (math.isfinite(period) and period > 0):
@@ -72,7 +76,11 @@ class Realtime(Lockstep):
             raise ValueError(f"overrun_budget = {overrun_budget!r}: must be an integer >= 0")
         if not (math.isfinite(spin_s) and 0 <= spin_s <= period):
             raise ValueError(f"spin_s = {spin_s!r}: must be in [0, period]")
+        if rt_priority is not None and not (isinstance(rt_priority, int) and 1 <= rt_priority <= 99):
+            raise ValueError(f"rt_priority = {rt_priority!r}: must be an integer in 1..99")
         self.period, self.budget, self.spin = period, overrun_budget, spin_s
+        self.rt_priority = rt_priority
+        self.rt_scheduler = "default"
         self.lateness = np.zeros(n_ticks, np.float64)
         self.overruns = 0
         self.ticks = 0
@@ -82,6 +90,14 @@ class Realtime(Lockstep):
         """Start the clock one period from now; the garbage collector is paused to avoid its pauses."""
         self._gc = gc.isenabled()
         gc.disable()
+        self._sched = None
+        if self.rt_priority is not None and hasattr(os, "sched_setscheduler"):
+            try:
+                self._sched = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+                self.rt_scheduler = f"SCHED_FIFO {self.rt_priority}"
+            except OSError:
+                self._sched = None  # not permitted: stay on the default scheduler
         super().start()
         self.t0 += self.period
 
@@ -111,6 +127,8 @@ class Realtime(Lockstep):
     def stop(self) -> None:
         """End of the run: restore the garbage collector."""
         super().stop()
+        if self._sched is not None:
+            os.sched_setscheduler(0, *self._sched)
         if self._gc:
             gc.enable()
 
@@ -126,5 +144,6 @@ class Realtime(Lockstep):
             "overrun_fraction": self.overruns / max(1, self.ticks),
             "overrun_budget": self.budget,
             "stopped_by_overload": self.stopped_by_overload,
+            "rt_scheduler": self.rt_scheduler,
         })
         return out

@@ -1,0 +1,76 @@
+"""The HIL loop over a real SocketCAN vcan0 (CI runs these inside a qemu VM: scripts/run_vcan_tests_vm.sh).
+
+Without vcan0 these tests fail when they were asked for (``-m vcan``, or ``DSPTWIN_REQUIRE_VCAN=1`` as the
+VM runner sets), and are skipped with the reason otherwise (the default suite on a machine without CAN).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware.registry import make_firmware
+from hil.bus import VCAN, link_up
+from hil.canrun import run_can
+from hil.loop import simulate
+
+pytestmark = pytest.mark.vcan
+ROOT = Path(__file__).resolve().parents[2]
+SECONDS = 1.0
+
+
+@pytest.fixture(autouse=True)
+def _need_vcan(request: pytest.FixtureRequest) -> None:
+    if link_up(VCAN):
+        return
+    asked = "vcan" in (request.config.getoption("-m") or "") or os.environ.get("DSPTWIN_REQUIRE_VCAN") == "1"
+    msg = f"{VCAN} is not up (scripts/setup_vcan.sh, or scripts/run_vcan_tests_vm.sh for a VM)"
+    if asked or os.environ.get("CI") == "true" and os.environ.get("DSPTWIN_REQUIRE_VCAN") != "0":
+        pytest.fail(msg)
+    pytest.skip(msg)
+
+
+@pytest.fixture(scope="module")
+def fw():
+    return make_firmware("pid", "fixed")
+
+
+@pytest.fixture(scope="module")
+def direct(fw):
+    return simulate(fw, seconds=SECONDS)
+
+
+def test_lockstep_over_vcan0_equals_direct(fw, direct) -> None:
+    res = run_can(fw, seconds=SECONDS, mode="lockstep", interface="socketcan", channel=VCAN)
+    for f in ("q_des", "q_true", "q_meas", "volts", "fault"):
+        assert np.array_equal(getattr(direct, f), getattr(res.trace, f)), f
+    s = res.summary
+    assert s["transport"]["interface"] == "socketcan"
+    assert s["frames"]["received"]["firmware"]["ENCODER"]["ok"] == round(SECONDS * 1e3)
+    print("vcan0 lockstep ticks/s:", s["pacing"]["ticks_per_s"])
+
+
+def test_two_processes_over_vcan0_equal_direct(direct, tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    base = [sys.executable, "-m", "hil.canrun", "--seconds", str(SECONDS), "--interface", "socketcan",
+            "--channel", VCAN, "--startup-timeout", "120"]
+    fw_p = subprocess.Popen([*base, "firmware", "--out", str(tmp_path / "fw")], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pl_p = subprocess.Popen([*base, "plant", "--out", str(tmp_path / "plant")], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    outs = [p.communicate(timeout=600) for p in (fw_p, pl_p)]
+    assert fw_p.returncode == 0, outs[0][1]
+    assert pl_p.returncode == 0, outs[1][1]
+    plant = np.load(tmp_path / "plant.npz")
+    firmware = np.load(tmp_path / "fw.npz")
+    assert np.array_equal(plant["q_true"], direct.q_true)
+    dbg = firmware["dbg"].astype(np.float64)
+    assert np.array_equal(dbg[:, 0:2], direct.q_des) and np.array_equal(dbg[:, 4:6], direct.volts)
+    summary = json.loads((tmp_path / "fw.json").read_text())
+    assert summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == round(SECONDS * 1e3)
