@@ -36,3 +36,108 @@ def kernel(fn: F) -> F:
 def parallel_kernel(fn: F) -> F:
     """Compile ``fn`` like :func:`kernel`, with ``numba.prange`` loops run on all cores."""
     return numba.njit(cache=True, nogil=True, parallel=True)(fn)
+
+
+# ------------------------------------------------------------------------------------------------------
+# On-disk caching of kernels built by factories (closures over other kernels).
+#
+# Numba keys a closure's cache entry on a pickle of its cell contents; a captured dispatcher pickles with a
+# per-process UUID, so every new process misses the cache and recompiles (seconds per firmware variant).
+# _ClosureCache keys the entry instead on the code of the closure, the values it captures (kernels by their
+# own code, recursively; numbers and arrays by value) and the source text of every package those kernels
+# come from, so any edit of firmware/ or plant/ sources invalidates it.
+
+
+def _package_digest(module_name: str) -> bytes:
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    top = module_name.split(".")[0]
+    if top in _PACKAGE_DIGESTS:
+        return _PACKAGE_DIGESTS[top]
+    spec = importlib.util.find_spec(top)
+    h = hashlib.sha256(top.encode())
+    if spec is not None and spec.origin is not None:
+        for path in sorted(Path(spec.origin).parent.rglob("*.py")):
+            h.update(str(path.name).encode())
+            h.update(path.read_bytes())
+    _PACKAGE_DIGESTS[top] = h.digest()
+    return _PACKAGE_DIGESTS[top]
+
+
+_PACKAGE_DIGESTS: dict[str, bytes] = {}
+
+
+def _code_digest(code, h) -> None:
+    h.update(code.co_code)
+    for const in code.co_consts:
+        if hasattr(const, "co_code"):
+            _code_digest(const, h)
+        else:
+            h.update(repr(const).encode())
+    h.update(repr(code.co_names).encode())
+
+
+def _closure_digest(fn, h, seen: set[int]) -> None:
+    import numpy as np
+    from numba.core.registry import CPUDispatcher
+
+    if id(fn) in seen:
+        return
+    seen.add(id(fn))
+    h.update(fn.__module__.encode())
+    h.update(_package_digest(fn.__module__))
+    _code_digest(fn.__code__, h)
+    for cell in fn.__closure__ or ():
+        value = cell.cell_contents
+        if isinstance(value, CPUDispatcher):
+            _closure_digest(value.py_func, h, seen)
+        elif isinstance(value, np.ndarray):
+            h.update(value.dtype.str.encode() + value.tobytes())
+        elif isinstance(value, int | float | bool | str | np.generic | type(None)):
+            h.update(repr((type(value).__name__, value)).encode())
+        elif callable(value) and hasattr(value, "__code__"):
+            _closure_digest(value, h, seen)
+        else:
+            raise TypeError(f"cannot key a cache entry on a captured {type(value).__name__}")
+
+
+def _make_closure_cache():
+    from numba.core.caching import FunctionCache
+
+    class ClosureCache(FunctionCache):
+        def _index_key(self, sig, codegen):
+            import hashlib
+
+            h = hashlib.sha256()
+            _closure_digest(self._py_func, h, set())
+            return (sig, codegen.magic_tuple(), ("closure", h.hexdigest()))
+
+    return ClosureCache
+
+
+def closure_kernel(fn: F, parallel: bool = False) -> F:
+    """Compile a kernel built by a factory (a closure over other kernels), cached on disk.
+
+    Parameters
+    ----------
+    fn : callable
+        The closure; it may capture kernels, numbers and numpy arrays.
+    parallel : bool
+        Run its ``numba.prange`` loops on all cores.
+
+    Returns
+    -------
+    callable
+        The numba dispatcher (without an on-disk cache if numba's cache internals are not as expected).
+    """
+    import hashlib
+
+    disp = numba.njit(nogil=True, parallel=parallel)(fn)
+    try:
+        _closure_digest(disp.py_func, hashlib.sha256(), set())  # TypeError for a capture it cannot key
+        disp._cache = _make_closure_cache()(disp.py_func)
+    except (ImportError, AttributeError, TypeError):
+        pass  # numba internals changed or an unkeyable capture: compile per process, still correct
+    return disp

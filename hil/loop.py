@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 import numba
 import numpy as np
 
+from firmware.kernel import closure_kernel
 from firmware.registry import Firmware
 from plant.robot import S_Q1, S_Q2, PlantParams, initial_state, pack, plant_step
 
@@ -95,7 +96,7 @@ class Trace:
         return self.q_des - self.q_true
 
 
-@lru_cache(maxsize=None)
+@cache
 def _make_tick(isr, step):
     """Build the kernel of one control period for one firmware ISR and one plant step."""
 
@@ -114,10 +115,10 @@ def _make_tick(isr, step):
         rec[R_V2] = dbg[5]
         rec[R_FAULT] = dbg[6]
 
-    return numba.njit(nogil=True)(tick)
+    return closure_kernel(tick)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _make_run(isr, step):
     """Build the single-run kernel (records every period) and the batched cost kernel."""
     tick = _make_tick(isr, step)
@@ -157,7 +158,7 @@ def _make_run(isr, step):
             cost_out[0] = PENALTY_COST * (1.0 + (n_ticks - k) / n_ticks)
         return k, reason
 
-    run_one_jit = numba.njit(nogil=True)(run_one)
+    run_one_jit = closure_kernel(run_one)
 
     def run_batch(sys_states, ctrl_states, gains, pstates, pcoef, n_ticks, inv_tbprd, limits, costs, ticks,
                   reasons):
@@ -168,7 +169,7 @@ def _make_run(isr, step):
             ticks[p] = k
             reasons[p] = reason
 
-    return run_one_jit, numba.njit(nogil=True, parallel=True)(run_batch)
+    return run_one_jit, closure_kernel(run_batch, parallel=True)
 
 
 def _limits(early_stop: EarlyStop, dt: float) -> np.ndarray:
