@@ -6,8 +6,11 @@ Order of one control period ``k`` (the same order the CAN transport keeps, so bo
     pwm(k)     = firmware ISR(counts(k))            compare value + direction per motor
     plant step over period k with duty = cmp / TBPRD  -> counts(k+1)
 
-The tracking error of period ``k`` is the desired joint angle the ISR used in period ``k`` against the true
-link angle at the sampling instant of period ``k`` (the plant state that produced ``counts(k)``).
+The tracking error of period ``k`` is, as in the study, the desired joint angle the ISR used in period ``k``
+against the joint angle the firmware measured from the motor-shaft encoders in that period (the real robot
+had no other sensor). The true link angle at the sampling instant (the plant state that produced
+``counts(k)``) is recorded too: it differs from the measured one by the gear's backlash and compliance,
+which no motor-side encoder can see, and the reports give metrics of both.
 
 The per-tick body is one kernel (:func:`_make_tick`) shared by the recording run and by the batched cost run,
 so a batched run over many gain sets gives, for each row, exactly the bits of the single run.
@@ -45,7 +48,7 @@ class EarlyStop:
     Attributes
     ----------
     max_error_rad : float
-        Stop when the tracking error of either joint exceeds this (rad).
+        Stop when the measured tracking error of either joint exceeds this (rad).
     max_saturated_s : float
         Stop when either motor voltage has been at the supply limit continuously for this long (s).
     v_limit : float
@@ -92,7 +95,12 @@ class Trace:
 
     @property
     def error(self) -> np.ndarray:
-        """Tracking error q_des - q_true (rad), shape (N, 2)."""
+        """Tracking error as the firmware measures it, q_des - q_meas (rad), shape (N, 2)."""
+        return self.q_des - self.q_meas
+
+    @property
+    def true_error(self) -> np.ndarray:
+        """Tracking error of the true link angles, q_des - q_true (rad), shape (N, 2)."""
         return self.q_des - self.q_true
 
 
@@ -139,8 +147,8 @@ def _make_run(isr, step):
             tick(sys_state, ctrl_state, gains, pstate, pcoef, counts, pwm, dbg, inv_tbprd, rec)
             if record.shape[0] > 0:
                 record[k, :] = rec
-            e1 = rec[R_QD1] - rec[R_Q1]
-            e2 = rec[R_QD2] - rec[R_Q2]
+            e1 = rec[R_QD1] - rec[R_QM1]
+            e2 = rec[R_QD2] - rec[R_QM2]
             acc += math.sqrt(e1 * e1 + e2 * e2)
             k += 1
             sat1 = sat1 + 1 if abs(rec[R_V1]) >= v_lim else 0
@@ -261,7 +269,8 @@ def simulate_batch(fw: Firmware, gains: np.ndarray, plant_params: PlantParams | 
     Returns
     -------
     BatchResult
-        ``costs`` = MRSE in degrees per run, or the penalty ``PENALTY_COST * (1 + fraction not run)`` for
+        ``costs`` = MRSE in degrees per run (measured joint angles, as the study), or the penalty
+        ``PENALTY_COST * (1 + fraction not run)`` for
         runs stopped early.
     """
     plant_params = plant_params or PlantParams.default()

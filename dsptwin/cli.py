@@ -1,0 +1,286 @@
+"""``dsptwin``: one console script with subcommands over firmware, plant, hil and tuning.
+
+Subcommands: ``simulate`` (direct loop), ``tune`` (PSO/DE/GA), ``export-header`` (gains -> C header),
+``hil`` (both nodes over CAN in one process), ``hil-node`` (one node per process), ``bus-load``.
+Angles are printed in degrees, everything inside is SI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dsptwin import __version__
+
+CONTROLLERS = ("pid", "flic", "smc")
+ARITHS = ("fixed", "float")
+
+
+def _payload(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"--payload-kg = {text}: must be in [0, 1] kg (the study: 0 to 0.3)")
+    return value
+
+
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and 0.0 < value <= 3600.0):
+        raise argparse.ArgumentTypeError(f"--seconds = {text}: must be in (0, 3600]")
+    return value
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", choices=CONTROLLERS, default="pid", help="controller (default pid)")
+    p.add_argument("--arith", choices=ARITHS, default="fixed", help="arithmetic (default fixed: IQ)")
+    p.add_argument("--payload-kg", type=_payload, default=0.0, help="tip payload in kg (default 0)")
+    p.add_argument("--seconds", type=_seconds, default=28.0, help="simulated time in s (default 28)")
+    p.add_argument("--gains", type=Path, default=None, help="gains file (TOML); default: built-in gains")
+
+
+def _load_gains(fw: Any, path: Path | None) -> np.ndarray:
+    """SI gains from a TOML file, validated against the firmware's names and bounds."""
+    if path is None:
+        return fw.default_gains.copy()
+    from tuning.gainsfile import read_gains
+
+    lo, hi = fw.gain_bounds
+    bounds = {n: (float(a), float(b)) for n, a, b in zip(fw.gain_names, lo, hi, strict=True)}
+    g = read_gains(path, fw.gain_names, bounds)
+    if g.controller != fw.controller:
+        raise ValueError(f"{path}: controller = {g.controller!r} but --controller is {fw.controller!r}")
+    return np.array([g.values[n] for n in fw.gain_names])
+
+
+def _print_summary(title: str, s: dict[str, Any]) -> None:
+    print(title)
+    keys = ("stop_reason", "mrse_deg", "mae_deg", "max_abs_err_deg", "rmse_ee_mm", "max_ee_err_mm",
+            "peak_voltage_v", "saturated_fraction", "chattering_v")
+    for k in keys:
+        if k in s and s[k] is not None:
+            v = s[k]
+            text = ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else (
+                f"{v:.4g}" if isinstance(v, float) else str(v))
+            print(f"  {k:<20} {text}")
+
+
+def cmd_simulate(a: argparse.Namespace) -> int:
+    from firmware import make_firmware
+    from hil.loop import simulate
+    from plant.robot import PlantParams
+    from tuning import report
+
+    fw = make_firmware(a.controller, a.arith)
+    gains = _load_gains(fw, a.gains)
+    pp = PlantParams.default(payload_kg=a.payload_kg)
+    trace = simulate(fw, gains, pp, a.seconds)
+    extra = {"gains": dict(zip(fw.gain_names, map(float, gains), strict=True)),
+             "project_version": __version__}
+    if a.out:
+        summary = report.write_run(a.out, trace, pp, extra)
+    else:
+        summary = report.summary(trace, pp, extra)
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        _print_summary(f"simulate {fw.controller} ({fw.arith}), payload {a.payload_kg} kg, {a.seconds} s",
+                       summary)
+        if a.out:
+            print(f"  results in {a.out}/ (trace.csv, summary.json, path.png, errors.png, voltages.png)")
+    return 0
+
+
+def cmd_tune(a: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from tuning.tune import tune, write_tune_outputs
+
+    bar = tqdm(total=a.iterations, desc=f"{a.optimizer} {a.controller}/{a.arith}", unit="it",
+               disable=a.quiet, file=sys.stderr)
+
+    def progress(p: Any) -> None:
+        bar.set_postfix(best=f"{p.best_cost:.4g}")
+        bar.update(1)
+
+    try:
+        tr = tune(a.controller, a.arith, a.optimizer, a.particles, a.iterations, a.seed, a.payload_kg,
+                  a.seconds, screen=not a.no_screen, callback=progress)
+    finally:
+        bar.close()
+    r = tr.result
+    if a.out:
+        summary = write_tune_outputs(a.out, tr, __version__)
+    else:
+        summary = {"best_cost": float(r.best_cost), "start_cost": tr.start_cost,
+                   "best_gains": dict(zip(tr.fw.gain_names, map(float, r.best_x), strict=True)),
+                   "cost_stats": tr.cost_stats}
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        print(f"best MRSE {r.best_cost:.5g} deg (start {tr.start_cost:.5g} deg), "
+              f"{r.n_evaluations} evaluations, stop: {r.stop_reason}")
+        for n, v in zip(tr.fw.gain_names, r.best_x, strict=True):
+            print(f"  {n:<6} = {v:.6g}")
+        if a.out:
+            print(f"  results in {a.out}/ (gains.toml, history.csv, convergence.png, header, summary.json)")
+    return 0
+
+
+def cmd_export_header(a: argparse.Namespace) -> int:
+    from firmware import make_firmware
+    from tuning.export import write_header
+    from tuning.gainsfile import read_gains
+
+    g = read_gains(a.gains)
+    fw = make_firmware(g.controller, a.arith or g.arith)
+    gains = _load_gains(fw, a.gains)
+    meta = dict(g.meta)
+    meta.setdefault("project_version", __version__)
+    out = a.out or Path(f"gains_{fw.controller}_{fw.arith}.h")
+    write_header(out, fw, gains, meta)
+    print(f"wrote {out}")
+    return 0
+
+
+def _can_kwargs(a: argparse.Namespace) -> dict[str, Any]:
+    return {"mode": a.mode, "interface": a.interface, "channel": a.channel, "bitrate": a.bitrate,
+            "seed": a.seed, "log": a.log}
+
+
+def cmd_hil(a: argparse.Namespace) -> int:
+    from firmware import make_firmware
+    from hil.canrun import run_can
+    from hil.faults import FaultConfig
+    from plant.robot import PlantParams
+    from tuning import report
+
+    fw = make_firmware(a.controller, a.arith)
+    gains = _load_gains(fw, a.gains)
+    pp = PlantParams.default(payload_kg=a.payload_kg)
+    faults = None
+    if a.drop > 0:
+        faults = {"firmware": FaultConfig(drop=a.drop), "plant": FaultConfig(drop=a.drop)}
+    res = run_can(fw, gains, pp, a.seconds, faults=faults, **_can_kwargs(a))
+    summary = dict(res.summary)
+    if res.trace is not None and len(res.trace.t):
+        summary.update(report.trace_metrics(res.trace, pp).to_dict())
+        summary["true_link"] = report.true_link_summary(res.trace, pp)
+    summary = report.json_ready(summary)
+    if a.out:
+        with report.atomic_dir(a.out) as tmp:
+            report.write_json(tmp / "summary.json", summary)
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        transport = summary.get("transport", {})
+        _print_summary(f"hil {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
+                       f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
+        for k in ("ticks", "stopped", "bus", "pacing", "watchdog", "frames"):
+            if k in summary:
+                print(f"  {k:<20} {json.dumps(summary[k])}")
+    return 0
+
+
+def cmd_hil_node(a: argparse.Namespace) -> int:
+    from firmware import make_firmware
+    from hil.canrun import run_node
+    from plant.robot import PlantParams
+
+    fw = make_firmware(a.controller, a.arith)
+    gains = _load_gains(fw, a.gains)
+    res = run_node(a.role, fw, gains, PlantParams.default(payload_kg=a.payload_kg), a.seconds,
+                   startup_timeout_s=a.startup_timeout, **_can_kwargs(a))
+    print(json.dumps(res.summary, default=str) if a.json else json.dumps(res.summary, indent=2, default=str))
+    return 0
+
+
+def cmd_bus_load(a: argparse.Namespace) -> int:
+    from hil.busload import report
+
+    print(report(a.bitrate))
+    return 0
+
+
+def _can_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (deterministic, as fast as possible) or realtime (wall-clock 1 kHz)")
+    p.add_argument("--interface", default="auto",
+                   help="python-can interface: auto (vcan0 if up, else virtual), socketcan, virtual, pcan...")
+    p.add_argument("--channel", default=None, help="bus channel (e.g. vcan0, PCAN_USBBUS1)")
+    p.add_argument("--bitrate", type=int, default=1_000_000, help="bit rate (default 1 Mbit/s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of fault injection and sensor noise")
+    p.add_argument("--log", type=Path, default=None, help="write every frame (.blf, .asc, .log candump)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``dsptwin`` argument parser."""
+    ap = argparse.ArgumentParser(prog="dsptwin", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=f"dsptwin {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="run the 28 s task on the direct loop and print the metrics")
+    _common(p)
+    p.add_argument("--out", type=Path, default=None, help="directory for trace CSV, JSON and PNG plots")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("tune", help="tune the gains by PSO (or DE / GA) on the batched direct loop")
+    _common(p)
+    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default="pso")
+    p.add_argument("--particles", type=int, default=30, help="swarm / population size (default 30)")
+    p.add_argument("--iterations", type=int, default=100, help="iteration budget (default 100)")
+    p.add_argument("--seed", type=int, default=1, help="seed (same seed, same result)")
+    p.add_argument("--no-screen", action="store_true", help="do not reject linearised-unstable gains")
+    p.add_argument("--out", type=Path, default=None,
+                   help="directory for gains.toml, history.csv, convergence.png, C header, summary.json")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("export-header", help="write a C header of the gains in a gains file")
+    p.add_argument("--gains", type=Path, required=True, help="gains file (TOML)")
+    p.add_argument("--arith", choices=ARITHS, default=None, help="override the file's arithmetic")
+    p.add_argument("--out", type=Path, default=None, help="header path (default gains_<ctl>_<arith>.h)")
+    p.set_defaults(func=cmd_export_header)
+
+    p = sub.add_parser("hil", help="run firmware and plant nodes over CAN in one process")
+    _common(p)
+    _can_options(p)
+    p.add_argument("--drop", type=float, default=0.0, help="random frame drop probability on both nodes")
+    p.add_argument("--out", type=Path, default=None, help="directory for summary.json")
+    p.set_defaults(func=cmd_hil)
+
+    p = sub.add_parser("hil-node", help="run one node (firmware or plant) on a CAN bus")
+    p.add_argument("role", choices=("firmware", "plant"))
+    _common(p)
+    _can_options(p)
+    p.add_argument("--startup-timeout", type=float, default=20.0, help="how long to wait for the peer (s)")
+    p.set_defaults(func=cmd_hil_node)
+
+    p = sub.add_parser("bus-load", help="print the protocol's bus load (worst-case bit stuffing)")
+    p.add_argument("--bitrate", type=int, default=1_000_000)
+    p.set_defaults(func=cmd_bus_load)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dsptwin`` console script."""
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    try:
+        return int(a.func(a) or 0)
+    except ValueError as exc:
+        print(f"dsptwin {a.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

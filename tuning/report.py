@@ -1,0 +1,185 @@
+"""Results of a run as files a person can read: metrics JSON, trace CSV and PNG plots.
+
+Every result directory is written atomically: the files go into a temporary sibling directory which is
+renamed onto the target only when all of them are complete, so a failed run leaves no half-written results.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.loop import Trace
+from plant.arm import ArmParams, forward_kinematics
+from plant.robot import PlantParams
+from tuning.metrics import TrackingMetrics, compute_metrics
+
+
+def end_effector(q: np.ndarray, arm: ArmParams) -> np.ndarray:
+    """Tip positions (m), shape (N, 2), of joint angle rows ``q`` (rad), shape (N, 2)."""
+    return np.array([forward_kinematics(row, arm) for row in np.asarray(q, dtype=np.float64)]).reshape(-1, 2)
+
+
+def trace_metrics(trace: Trace, plant_params: PlantParams, truth: bool = False) -> TrackingMetrics:
+    """All tracking metrics of a recorded run.
+
+    Parameters
+    ----------
+    trace : Trace
+        The run.
+    plant_params : PlantParams
+        Its plant (arm geometry for the end-effector errors).
+    truth : bool
+        False (default, the study's definition): joint errors against the angles the firmware measured from
+        the motor-shaft encoders. True: against the true link angles, which also see the gear's backlash and
+        compliance.
+    """
+    arm = plant_params.arm
+    q_act = trace.q_true if truth else trace.q_meas
+    return compute_metrics(
+        trace.q_des, q_act, float(trace.meta.get("dt", plant_params.dt)),
+        p_des=end_effector(trace.q_des, arm), p_act=end_effector(q_act, arm),
+        voltage=trace.volts, v_limit=24.0,
+    )
+
+
+def true_link_summary(trace: Trace, plant_params: PlantParams) -> dict[str, Any]:
+    """The main figures against the true link angles (what the encoders cannot see)."""
+    m = trace_metrics(trace, plant_params, truth=True)
+    return {"mrse_deg": m.mrse_deg, "mae_deg": m.mae_deg, "max_abs_err_deg": m.max_abs_err_deg,
+            "rmse_ee_mm": m.rmse_ee_mm, "max_ee_err_mm": m.max_ee_err_mm}
+
+
+def json_ready(obj: Any) -> Any:
+    """Convert numpy scalars/arrays (and non-finite floats, as strings) into JSON-serialisable values."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
+    if isinstance(obj, np.generic):
+        return json_ready(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    return obj
+
+
+@contextlib.contextmanager
+def atomic_dir(target: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary directory that replaces ``target`` when the block completes without error.
+
+    An existing ``target`` is replaced only at the end; on error the temporary directory is removed and
+    ``target`` is left as it was.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if target.exists():
+        old = target.with_name(f".{target.name}.old-{os.getpid()}")
+        target.rename(old)
+    tmp.rename(target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON (file assumed to sit in a directory being written atomically)."""
+    path.write_text(json.dumps(json_ready(obj), indent=2, sort_keys=False) + "\n", encoding="utf-8")
+
+
+def write_trace_csv(path: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray) -> None:
+    """The per-period trace as CSV (SI units; angles in rad, positions in m, voltages in V)."""
+    cols = np.column_stack([trace.t, trace.q_des, trace.q_true, trace.q_meas, trace.volts, p_des, p_act,
+                            trace.fault])
+    header = ("t_s,qd1_rad,qd2_rad,q1_rad,q2_rad,qm1_rad,qm2_rad,v1_V,v2_V,xd_m,yd_m,x_m,y_m,fault_flags")
+    np.savetxt(path, cols, delimiter=",", header=header, comments="", fmt="%.9g")
+
+
+def plot_trace(out_dir: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray) -> list[Path]:
+    """PNG plots: end-effector path, joint errors over time, voltages over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    title = f"{trace.meta.get('controller', '?')} ({trace.meta.get('arith', '?')})"
+    paths = []
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(p_des[:, 0] * 1e3, p_des[:, 1] * 1e3, "k--", lw=1, label="desired")
+    ax.plot(p_act[:, 0] * 1e3, p_act[:, 1] * 1e3, "C0", lw=1, label="actual")
+    ax.set(xlabel="x [mm]", ylabel="y [mm]", title=f"End-effector path, {title}", aspect="equal")
+    ax.legend()
+    paths.append(out_dir / "path.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    err, true_err = np.degrees(trace.error), np.degrees(trace.true_error)
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j in range(2):
+        axs[j].plot(trace.t, err[:, j], lw=0.8, label="measured (encoder)")
+        axs[j].plot(trace.t, true_err[:, j], lw=0.8, alpha=0.7, label="true link")
+        axs[j].set(ylabel=f"e{j + 1} [deg]")
+        axs[j].grid(alpha=0.3)
+    axs[0].legend(fontsize=8)
+    axs[0].set_title(f"Joint errors, {title}")
+    axs[1].set_xlabel("t [s]")
+    paths.append(out_dir / "errors.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j in range(2):
+        axs[j].plot(trace.t, trace.volts[:, j], lw=0.6)
+        axs[j].set(ylabel=f"V{j + 1} [V]", ylim=(-26, 26))
+        axs[j].grid(alpha=0.3)
+    axs[0].set_title(f"Motor voltages, {title}")
+    axs[1].set_xlabel("t [s]")
+    paths.append(out_dir / "voltages.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def summary(trace: Trace, plant_params: PlantParams, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON summary of a run: metrics (measured angles), true-link metrics under ``true_link``."""
+    out: dict[str, Any] = {
+        "controller": trace.meta.get("controller"),
+        "arith": trace.meta.get("arith"),
+        "payload_kg": trace.meta.get("payload_kg"),
+        "seconds": float(len(trace.t) * trace.meta.get("dt", 1e-3)),
+        "stop_reason": trace.stop_reason,
+    }
+    out.update(trace_metrics(trace, plant_params).to_dict())
+    out["true_link"] = true_link_summary(trace, plant_params)
+    if extra:
+        out.update(extra)
+    return json_ready(out)
+
+
+def write_run(out_dir: str | os.PathLike[str], trace: Trace, plant_params: PlantParams,
+              extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write trace CSV, summary JSON and plots of one run into ``out_dir`` atomically; return the summary."""
+    arm = plant_params.arm
+    p_des, p_act = end_effector(trace.q_des, arm), end_effector(trace.q_true, arm)
+    result = summary(trace, plant_params, extra)
+    with atomic_dir(out_dir) as tmp:
+        write_trace_csv(tmp / "trace.csv", trace, p_des, p_act)
+        write_json(tmp / "summary.json", result)
+        plot_trace(tmp, trace, p_des, p_act)
+    return result
