@@ -33,8 +33,8 @@ from plant.robot import S_Q1, S_Q2, PlantParams, initial_state, pack, plant_step
 PENALTY_COST = 1.0e3
 
 #: Indices of the per-tick record written by the loop kernels.
-R_QD1, R_QD2, R_Q1, R_Q2, R_QM1, R_QM2, R_V1, R_V2, R_FAULT = range(9)
-N_RECORD = 9
+R_QD1, R_QD2, R_Q1, R_Q2, R_QM1, R_QM2, R_V1, R_V2, R_FAULT, R_C1, R_C2 = range(11)
+N_RECORD = 11
 
 #: Early-stop reasons reported per run.
 STOP_NONE, STOP_DIVERGED, STOP_SATURATED = 0, 1, 2
@@ -80,6 +80,8 @@ class Trace:
         Voltages commanded by the firmware (V).
     fault : ndarray, shape (N,)
         Firmware fault flags per period.
+    counts : ndarray, shape (N, 2)
+        Encoder counts the ISR read in each period (int64, before the 32-bit eQEP wrap); None if not recorded.
     stop_reason : str
         ``completed``, ``diverged`` or ``saturated``.
     """
@@ -90,6 +92,7 @@ class Trace:
     q_meas: np.ndarray
     volts: np.ndarray
     fault: np.ndarray
+    counts: np.ndarray | None = None
     stop_reason: str = "completed"
     meta: dict = field(default_factory=dict)
 
@@ -112,6 +115,8 @@ def _make_tick(isr, step):
         # Sample the true state first: it is the state that produced counts(k).
         rec[R_Q1] = pstate[S_Q1]
         rec[R_Q2] = pstate[S_Q2]
+        rec[R_C1] = counts[0]
+        rec[R_C2] = counts[1]
         # eQEP position counters are 32-bit and wrap.
         isr(sys_state, ctrl_state, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, True, pwm, dbg)
         step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], True, counts)
@@ -234,6 +239,7 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantP
         q_meas=record[:, [R_QM1, R_QM2]],
         volts=record[:, [R_V1, R_V2]],
         fault=record[:, R_FAULT].astype(np.int64),
+        counts=record[:, [R_C1, R_C2]].astype(np.int64),
         stop_reason=STOP_NAMES[int(reason)],
         meta={"controller": fw.controller, "arith": fw.arith, "mrse_deg_loop": float(cost[0]),
               "dt": dt, "payload_kg": plant_params.arm.payload},
