@@ -310,7 +310,8 @@ def from_f32(x: Any, q: int) -> Any:
     arr = np.asarray(x)
     if arr.dtype != np.float32:
         raise ValueError(f"from_f32 needs float32 input, got dtype {arr.dtype}")
-    flat = np.array([_py(f32_to_iq)(v, np.int64(q)) for v in arr.ravel()], dtype=np.int64)
+    with np.errstate(over="ignore", invalid="ignore"):  # x * 2**q may overflow to inf: saturates below
+        flat = np.array([_py(f32_to_iq)(v, np.int64(q)) for v in arr.ravel()], dtype=np.int64)
     return _out(flat.reshape(arr.shape)) if arr.ndim else np.int32(flat[0])
 
 

@@ -13,6 +13,9 @@ Per joint, one call = one period ``dt`` (1 ms)::
 - Integrator: forward Euler, stored in volts (``ki dt`` is one coefficient), anti-windup by conditional
   integration (clamping): the integrator holds when ``u >= +24 V`` and ``e > 0`` or ``u <= -24 V`` and
   ``e < 0``, and is itself clamped to +-24 V.
+- Intermediate terms saturate at the Q20 range (+-2048 V for ``kp e``, ``kd d`` and their sums, +-2048 rad/s
+  for ``d``). While every term stays inside it the IQ output is within 2 mV of the float32 output
+  (tested); beyond it, e.g. ``kd d = -2151 V`` cancelling ``kp e = +1996 V``, the two can differ by volts.
 - Bumpless reset: the reset state is all zeros with the "primed" flag clear; the first call after a reset
   sets ``e_{k-1} = e_k`` (no derivative kick) and starts from ``I = 0``.
 

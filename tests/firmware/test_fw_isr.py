@@ -1,0 +1,103 @@
+"""The ISR: watchdog, range and non-finite faults, latched safe state, clear, status; jit == interpreted."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware import isr, make_firmware
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(fw, s, cs, g, n, c1=0, c2=0, rx=True):
+    pwm, dbg = fw.new_outputs()
+    for _ in range(n):
+        fw.isr(s, cs, g, np.int64(c1), np.int64(c2), rx, pwm, dbg)
+    return pwm, dbg
+
+
+@pytest.mark.parametrize("arith_name", ["fixed", "float"])
+def test_watchdog_latches_safe_state_until_clear(arith_name) -> None:
+    fw = make_firmware("pid", arith_name)
+    g = fw.encode_gains(fw.default_gains)
+    s, cs = fw.new_state()
+    pwm, _ = _run(fw, s, cs, g, 1000)
+    assert pwm[0] > 0 and isr.status(s) == (isr.STATE_RUN, 0, 0)
+    _run(fw, s, cs, g, isr.WATCHDOG_TICKS - 1, rx=False)
+    assert isr.status(s)[0] == isr.STATE_RUN  # 19 missing samples are tolerated
+    pwm, dbg = _run(fw, s, cs, g, 1, rx=False)
+    assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_WATCHDOG, 0)
+    assert list(pwm) == [0, 0, 0, 0] and dbg[4] == 0 and dbg[5] == 0
+    pwm, _ = _run(fw, s, cs, g, 50)  # samples are back, but the fault is latched
+    assert list(pwm) == [0, 0, 0, 0] and isr.status(s)[0] == isr.STATE_FAULT
+    isr.request_fault_clear(s)
+    pwm, _ = _run(fw, s, cs, g, 1)
+    assert isr.status(s) == (isr.STATE_RUN, 0, 0) and pwm[0] > 0
+
+
+@pytest.mark.parametrize("arith_name", ["fixed", "float"])
+def test_range_fault_and_non_finite_fault(arith_name) -> None:
+    fw = make_firmware("pid", arith_name)
+    g = fw.encode_gains(fw.default_gains)
+    s, cs = fw.new_state()
+    _run(fw, s, cs, g, 1, c1=2**32 - 1_300_000)  # -1.3e6 counts: beyond 2 pi at the joint
+    assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_RANGE, 0)
+    isr.request_fault_clear(s)
+    _run(fw, s, cs, g, 1, c1=2**32 - 1_300_000)  # the clear does not stick while the input is bad
+    assert isr.status(s)[0] == isr.STATE_FAULT
+    if arith_name == "float":
+        s, cs = fw.new_state()
+        bad = g.copy()
+        bad[0] = np.float32(np.nan)  # raw gain array (encode_gains would refuse it)
+        pwm, _ = _run(fw, s, cs, bad, 2)
+        assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_NONFINITE, 0) and list(pwm) == [0, 0, 0, 0]
+
+
+def test_firmware_contract_fields() -> None:
+    for ar, dt in (("fixed", np.int32), ("float", np.float32)):
+        fw = make_firmware("pid", ar)
+        s, cs = fw.new_state()
+        assert s.dtype == np.int64 and cs.dtype == dt and fw.dtype == dt and fw.tbprd == 3750
+        assert fw.encode_gains(fw.default_gains).dtype == dt
+        lo, hi = fw.gain_bounds
+        assert len(fw.gain_names) == len(lo) == len(hi) == len(fw.default_gains)
+    with pytest.raises(ValueError, match="controller"):
+        make_firmware("lqr", "fixed")
+    with pytest.raises(ValueError, match="arith"):
+        make_firmware("pid", "double")
+
+
+_SCRIPT = """
+import json, sys
+import numpy as np
+from firmware import make_firmware
+out = {}
+for ar in ("fixed", "float"):
+    fw = make_firmware("pid", ar)
+    g = fw.encode_gains(fw.default_gains)
+    s, cs = fw.new_state()
+    pwm, dbg = fw.new_outputs()
+    rec = []
+    for k in range(300):
+        fw.isr(s, cs, g, np.int64((7 * k) % 2**32), np.int64((2**32 - 3 * k) % 2**32), k % 13 != 0, pwm, dbg)
+        rec.append([int(x) for x in pwm] + [int(x) for x in dbg.view(np.int32)])
+    rec.append([int(x) for x in s] + [int(x) for x in cs.view(np.int32)])
+    out[ar] = rec
+json.dump(out, sys.stdout)
+"""
+
+
+def test_compiled_and_interpreted_isr_bit_identical() -> None:
+    res = []
+    for jit_off in ("0", "1"):
+        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
+        proc = subprocess.run([sys.executable, "-c", _SCRIPT], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        res.append(json.loads(proc.stdout))
+    assert res[0] == res[1]

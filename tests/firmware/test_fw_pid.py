@@ -1,0 +1,128 @@
+"""Properties of the discrete PID + feed-forward, in both arithmetics."""
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from firmware import arith, isr, pid
+from firmware import qformats as Q
+from firmware.kernel import kernel
+
+STEPS = {A.name: kernel(pid.make_pid_step(A)) for A in (arith.IQ, arith.F32)}
+ARITHS = [arith.IQ, arith.F32]
+ANG = st.floats(-2 * np.pi, 2 * np.pi)
+FF = st.floats(-30.0, 30.0)
+GAINS = st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in zip(pid.GAIN_LO, pid.GAIN_HI, strict=True)])
+SEQ = st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1, max_size=30)
+VLSB = 2.0**-Q.Q_VOLT
+
+
+def run(A, gains, seq, fc=50.0, cs=None, g=None):
+    g = pid.encode_gains(np.array(gains), A, fc_hz=fc) if g is None else g
+    cs = np.zeros(pid.N_STATE, A.dtype) if cs is None else cs
+    outs, states = [], []
+    for r1, r2, m1, m2, f1, f2 in seq:
+        ref = np.zeros(isr.N_REF, A.dtype)
+        ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode([r1, r2], Q.Q_ANGLE)
+        ref[isr.REF_FF1:isr.REF_FF2 + 1] = A.encode([f1, f2], Q.Q_VOLT)
+        out = np.zeros(2, A.dtype)
+        STEPS[A.name](cs, g, ref, A.encode([m1, m2], Q.Q_ANGLE), out)
+        outs.append(A.decode(out, Q.Q_VOLT))
+        states.append(cs.copy())
+    return np.array(outs), np.array(states), cs
+
+
+@pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
+@given(gains=GAINS, seq=SEQ, fc=st.floats(1.0, 500.0))
+def test_output_within_limits_and_finite_and_integrator_bounded(A, gains, seq, fc) -> None:
+    outs, states, _ = run(A, gains, seq, fc)
+    assert np.all(np.isfinite(outs)) and np.all(np.abs(outs) <= Q.V_LIMIT)
+    integ = A.decode(states[:, [pid.X_I, pid.NPJ + pid.X_I]], Q.Q_VOLT)
+    assert np.all(np.abs(integ) <= Q.V_LIMIT)  # anti-windup: the integrator never leaves +-24 V
+
+
+@pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
+@given(gains=GAINS, q=st.tuples(ANG, ANG), ff=st.tuples(st.floats(-20, 20), st.floats(-20, 20)),
+       n=st.integers(1, 20))
+def test_zero_error_at_rest_gives_the_feedforward(A, gains, q, ff, n) -> None:
+    outs, _, _ = run(A, gains, [(q[0], q[1], q[0], q[1], ff[0], ff[1])] * n)
+    expect = A.decode(A.encode(list(ff), Q.Q_VOLT), Q.Q_VOLT)
+    assert np.array_equal(outs, np.tile(expect, (n, 1)))
+
+
+@given(gains=GAINS, seq=SEQ)
+def test_sign_symmetry(gains, seq) -> None:
+    neg = [tuple(-v for v in s) for s in seq]
+    f_pos, _, _ = run(arith.F32, gains, seq)
+    f_neg, _, _ = run(arith.F32, gains, neg)
+    assert np.array_equal(f_pos, -f_neg)  # IEEE arithmetic is exactly odd
+    i_pos, _, _ = run(arith.IQ, gains, seq)
+    i_neg, _, _ = run(arith.IQ, gains, neg)
+    # round-half-up is not odd at ties: a few LSB per step, accumulated through the integrator and filter
+    assert np.max(np.abs(i_pos + i_neg)) <= 8 * len(seq) * VLSB + 1e-12
+
+
+FIXED_VS_FLOAT_V = 2e-3  # volts: far below one PWM step (6.4 mV)
+
+
+HEADROOM = 2000.0  # |terms| below the Q20 range (+-2048 V, +-2048 rad/s): no intermediate saturation
+
+
+@given(gains=GAINS, seq=st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1, max_size=30))
+def test_fixed_within_bound_of_float(gains, seq) -> None:
+    # the float run uses the IQ-quantised gains, so that the bound is about the arithmetic, not gain rounding
+    g_iq = pid.encode_gains(np.array(gains), arith.IQ)
+    g_f = arith.IQ.decode(g_iq, pid.GAIN_Q * 2).astype(np.float32)
+    fo, fs, _ = run(arith.F32, gains, seq, g=g_f)
+    io, _, _ = run(arith.IQ, gains, seq, g=g_iq)
+    for j in range(2):
+        kp, kd = gains[3 * j], gains[3 * j + 2]
+        e = np.array([s[j] - s[2 + j] for s in seq])
+        d = fs[:, j * pid.NPJ + pid.X_D].astype(np.float64)
+        # documented limit of the bound: intermediate terms within the Q20 headroom (beyond it the IQ sums
+        # saturate at +-2048 where float32 does not, and terms that cancel in float do not in IQ)
+        assume(np.all(np.abs(kp * e) < HEADROOM) and np.all(np.abs(d) < HEADROOM)
+               and np.all(np.abs(kd * d) < HEADROOM))
+    # float32 rounds kp*e relative to 2^-24 (|kp e| up to ~25000 V before saturation): scale the bound
+    assert np.max(np.abs(fo - io)) <= FIXED_VS_FLOAT_V + 24 * 2.0**-20 * len(seq)
+
+
+@pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
+@given(gains=GAINS, seq=SEQ)
+def test_reset_restores_initial_state(A, gains, seq) -> None:
+    first, _, cs = run(A, gains, seq)
+    cs[:] = 0  # the reset (what the ISR does on a fault clear, and pid_reset_* in C)
+    again, _, _ = run(A, gains, seq, cs=cs)
+    assert np.array_equal(first, again)
+
+
+@given(seq=st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1, max_size=40))
+def test_fixed_point_never_overflows_silently(seq) -> None:
+    """Over the documented domain every IQ intermediate either fits or is saturated: compare the IQ
+    integrator/filter to an exact (unbounded) re-computation with the same rounding, saturating at int32."""
+    gains = tuple(pid.GAIN_HI)  # the most overflow-prone gains
+    A = arith.IQ
+    _, states, _ = run(A, gains, seq)
+    g = pid.encode_gains(np.array(gains), A).astype(object)
+    d = [0, 0]
+    ep = [None, None]
+    for k, (r1, r2, m1, m2, _f1, _f2) in enumerate(seq):
+        for j, (r, m) in enumerate(((r1, m1), (r2, m2))):
+            e = int(A.encode([r], Q.Q_ANGLE)[0]) - int(A.encode([m], Q.Q_ANGLE)[0])
+            prev = e if ep[j] is None else ep[j]
+
+            def rs(a, b, s):
+                return max(-(2**31), min(2**31 - 1, (a * b + (1 << (s - 1))) >> s))
+            d[j] = max(-(2**31), min(2**31 - 1, rs(d[j], int(g[j * pid.NGJ + pid.G_FA]), pid.SH_FA)
+                                     + rs(e - prev, int(g[j * pid.NGJ + pid.G_FB]), pid.SH_FB)))
+            ep[j] = e
+            assert states[k, j * pid.NPJ + pid.X_D] == d[j]
+            assert states[k, j * pid.NPJ + pid.X_EPREV] == e
+
+
+def test_bad_gain_raises_naming_the_gain() -> None:
+    with pytest.raises(ValueError, match=r"gain kd2 = 60.0 is outside the allowed range \[0.0, 50.0\]"):
+        pid.encode_gains(np.array([1, 1, 1, 1, 1, 60.0]), arith.IQ)
+    with pytest.raises(ValueError, match="fc_hz"):
+        pid.encode_gains(pid.DEFAULT_GAINS, arith.F32, fc_hz=600.0)
