@@ -269,14 +269,18 @@ def _motor_torque_coefs(pc: np.ndarray, o: int, i0: float, v: float, duty: float
 
 
 @numba.njit(cache=True, inline="always")
-def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1: float,
-                    open_circuit: bool) -> float:
+def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1: float, open_circuit: bool,
+                    regen: bool) -> float:
     """Exact armature current after a sub-step for a back-emf ramping from K_b n v0 to K_b n v1."""
     if open_circuit:
         return pc[o + M_AE] * i0
     e0 = pc[o + M_KBN] * v0
     e1 = pc[o + M_KBN] * v1
-    return pc[o + M_AE] * i0 + pc[o + M_BE] * (va - e0) - (1.0 - pc[o + M_CAVG]) * pc[o + M_RINV] * (e1 - e0)
+    i = pc[o + M_AE] * i0 + pc[o + M_BE] * (va - e0) - (1.0 - pc[o + M_CAVG]) * pc[o + M_RINV] * (e1 - e0)
+    if regen:
+        # bridge off, free-wheel diodes conducting: they only pass current back into the bus (V_a i <= 0)
+        i = min(i, 0.0) if va > 0.0 else max(i, 0.0)
+    return i
 
 
 @numba.njit(cache=True, inline="always")
@@ -371,8 +375,8 @@ def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, du
         w2 += h6 * (ka2 + 2.0 * kb2 + 2.0 * kc2 + kd2)
         v1 += h6 * (ke1 + 2.0 * kf1 + 2.0 * kg1 + kh1)
         v2 += h6 * (ke2 + 2.0 * kf2 + 2.0 * kg2 + kh2)
-        i1 = _current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1)
-        i2 = _current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2)
+        i1 = _current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1, not enable)
+        i2 = _current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2, not enable)
     state[S_Q1], state[S_Q2], state[S_QD1], state[S_QD2] = q1, q2, w1, w2
     state[S_DEL1], state[S_DEL2], state[S_DELD1], state[S_DELD2] = d1, d2, v1, v2
     state[S_I1], state[S_I2] = i1, i2
