@@ -41,7 +41,7 @@ import numpy as np
 from firmware import peripherals as P
 from firmware import qformats as Q
 from firmware.arith import Arith
-from firmware.kernel import kernel
+from firmware.kernel import closure_kernel, kernel
 from firmware.model import MODEL, feedforward
 from firmware.trajectory import reference
 
@@ -103,7 +103,7 @@ def make_isr(make_step, A: Arith, n_ctrl: int, model: np.ndarray = MODEL):
     -------
     kernel ``isr(sys_state, ctrl_state, gains, qposcnt1, qposcnt2, rx_ok, pwm_out, dbg)``
     """
-    step = kernel(make_step(A))
+    step = closure_kernel(make_step(A))
     counts_to_angle = P.make_counts_to_angle(A)
     volts_to_pwm = P.make_volts_to_pwm(A)
     load, store, from_f32, to_f32, sat = A.load, A.store, A.from_f32, A.to_f32, A.sat
@@ -198,4 +198,4 @@ def make_isr(make_step, A: Arith, n_ctrl: int, model: np.ndarray = MODEL):
         dbg[7] = np.float32(sys_state[SYS_STATE])
         sys_state[SYS_K] = k + 1
 
-    return kernel(isr)
+    return closure_kernel(isr)

@@ -47,6 +47,9 @@ DEFAULT_FC_HZ = 50.0
 DT_S = 1e-3
 
 GAIN_Q = (Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN)
+#: ``(name, Q)`` of each entry of the encoded gain array (the C header exporter writes these).
+ENCODED_LAYOUT = tuple((f"{name}{j + 1}", q) for j in range(2)
+                       for name, q in zip(("kp", "ki_dt", "kd", "filter_a", "filter_b"), GAIN_Q, strict=True))
 
 SH_P = Q.Q_ERR + Q.Q_GAIN - Q.Q_VOLT  # e * kp -> V
 SH_I = Q.Q_ERR + Q.Q_COEF - Q.Q_VOLT  # e * ki dt -> V

@@ -61,6 +61,7 @@ class Firmware:
     tbprd: int
     n_ctrl: int
     _encode: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    options: dict[str, Any] = field(default_factory=dict)
 
     def new_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Power-up ``(sys_state int64[N_SYS], ctrl_state dtype[N_ISR + n_ctrl])``."""
@@ -105,6 +106,6 @@ def make_firmware(controller: str, arith: str, **options: Any) -> Firmware:
             controller=controller, arith=arith, isr=_isr.make_isr(spec.make_step, A, spec.n_state),
             dtype=A.dtype, gain_names=spec.gain_names, default_gains=spec.default_gains.copy(),
             gain_bounds=(spec.gain_lo.copy(), spec.gain_hi.copy()), tbprd=peripherals.TBPRD,
-            n_ctrl=spec.n_state, _encode=partial(spec.encode_gains, A=A, **options),
+            n_ctrl=spec.n_state, _encode=partial(spec.encode_gains, A=A, **options), options=dict(options),
         )
     return _CACHE[key]

@@ -76,7 +76,7 @@ def _pid_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.
     from firmware import pid
 
     kp, ki, kd = gains[3 * joint: 3 * joint + 3]
-    a, b = pid.filter_coefficients(getattr(fw, "options", {}).get("fc_hz", pid.DEFAULT_FC_HZ), dt)
+    a, b = pid.filter_coefficients(fw.options.get("fc_hz", pid.DEFAULT_FC_HZ), dt)
     zm1, zma = np.array([1.0, -1.0]), np.array([1.0, -a])
     if ki == 0.0:  # no integrator: its pole at z = 1 would be a cancelled, never-excited mode
         return np.polyadd(kp * zma, kd * b * zm1), zma

@@ -1,0 +1,107 @@
+"""The exported C header: a C program that includes it and the firmware/c sources runs the exported
+controller on a closed-loop input trace and gives bit-identical output to the Python firmware."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware import cbuild, make_firmware
+from hil.loop import simulate
+from tuning.export import c_float, c_int32, header_text, write_header
+
+MAIN_C = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "isr.h"
+#include "HEADER"
+
+int main(int argc, char **argv) {
+    FILE *in, *out;
+    int64_t n, k, sys[N_SYS] = {0};
+    CTYPE ctrl[N_ISR + N_CTRL] = {0};
+    int64_t *c1, *c2, *pwm;
+    int32_t *rx;
+    float *dbg;
+    if (argc != 3) return 2;
+    in = fopen(argv[1], "rb");
+    if (!in || fread(&n, sizeof n, 1, in) != 1) return 3;
+    c1 = malloc((size_t)n * sizeof *c1); c2 = malloc((size_t)n * sizeof *c2);
+    rx = malloc((size_t)n * sizeof *rx); pwm = malloc((size_t)n * 4 * sizeof *pwm);
+    dbg = malloc((size_t)n * 8 * sizeof *dbg);
+    if (fread(c1, sizeof *c1, (size_t)n, in) != (size_t)n || fread(c2, sizeof *c2, (size_t)n, in) != (size_t)n)
+        return 4;
+    fclose(in);
+    for (k = 0; k < n; k++) rx[k] = 1;
+    sys[SYS_STATE] = STATE_RUN;
+    isr_run_trace_SFX(sys, ctrl, N_CTRL, GAINS, n, c1, c2, rx, pwm, dbg, STEP, dsptwin_model);
+    out = fopen(argv[2], "wb");
+    if (!out) return 5;
+    fwrite(pwm, sizeof *pwm, (size_t)n * 4, out);
+    fwrite(dbg, sizeof *dbg, (size_t)n * 8, out);
+    fclose(out);
+    return 0;
+}
+"""
+
+
+def test_c_literals_read_back_exactly() -> None:
+    assert c_float(150.0) == "150.0f"
+    assert float(c_float(0.1)[:-1]) == float(np.float32(0.1)) or np.float32(c_float(0.1)[:-1]) == np.float32(0.1)
+    assert c_int32(-(2**31)) == "(-2147483647 - 1)"
+    with pytest.raises(ValueError, match="not finite"):
+        c_float(float("nan"))
+
+
+def test_header_names_provenance_and_guard() -> None:
+    fw = make_firmware("pid", "fixed")
+    text = header_text(fw, fw.default_gains, {"cost": "mrse_deg", "cost_value": 0.01, "optimizer": "pso",
+                                              "seed": 7, "project_version": "0.1.0", "date": "2026-12-12"})
+    assert "#ifndef DSPTWIN_GAINS_PID_FIXED_H" in text and text.rstrip().endswith("*/")
+    for word in ("pso", "seed: 7", "mrse_deg = 0.01", "2026-12-12", "0.1.0", "DSPTWIN_PID_KP1_F32 150.0f"):
+        assert word in text
+    assert "/* Q16 = 150 */" in text
+
+
+@pytest.mark.parametrize("arith", ["fixed", "float"])
+def test_exported_header_compiles_and_runs_bit_exact(tmp_path: Path, arith: str) -> None:
+    if shutil.which("gcc") is None:
+        pytest.fail("gcc is required to build the firmware C sources")
+    fw = make_firmware("pid", arith)
+    gains = fw.default_gains * np.array([1.3, 0.7, 1.1, 0.9, 1.2, 0.8])  # not the defaults
+    header = write_header(tmp_path / f"gains_pid_{arith}.h", fw, gains, {"cost": "mrse_deg"})
+    trace = simulate(fw, gains, seconds=3.0)
+    counts = trace.counts & 0xFFFFFFFF
+    sfx = "iq" if arith == "fixed" else "f32"
+    main = (MAIN_C.replace("HEADER", header.name).replace("CTYPE", "int32_t" if sfx == "iq" else "float")
+            .replace("N_CTRL", "PID_N_STATE").replace("SFX", sfx).replace("GAINS", f"dsptwin_pid_gains_{sfx}")
+            .replace("STEP", f"pid_run_{sfx}"))
+    (tmp_path / "main.c").write_text(main)
+    exe = tmp_path / "run"
+    srcs = [str(p) for p in cbuild.sources() if p.suffix == ".c"]
+    cmd = ["gcc", *cbuild.CFLAGS, "-fsanitize=undefined", "-fno-sanitize-recover", f"-I{cbuild.C_DIR}",
+           f"-I{tmp_path}", str(tmp_path / "main.c"), *srcs, "-lm", "-o", str(exe)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    n = len(counts)
+    (tmp_path / "in.bin").write_bytes(np.int64(n).tobytes() + counts[:, 0].tobytes() + counts[:, 1].tobytes())
+    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
+    raw = (tmp_path / "out.bin").read_bytes()
+    c_pwm = np.frombuffer(raw[: n * 32], np.int64).reshape(n, 4)
+    c_dbg = np.frombuffer(raw[n * 32:], np.float32).reshape(n, 8)
+
+    # The Python firmware with the same gains on the same input trace.
+    s, cs = fw.new_state()
+    pwm, dbg = fw.new_outputs()
+    encoded = fw.encode_gains(gains)
+    py_pwm, py_dbg = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
+    for k in range(n):
+        fw.isr(s, cs, encoded, np.int64(counts[k, 0]), np.int64(counts[k, 1]), True, pwm, dbg)
+        py_pwm[k], py_dbg[k] = pwm, dbg
+    assert np.array_equal(c_pwm, py_pwm)
+    assert np.array_equal(c_dbg.view(np.uint32), py_dbg.view(np.uint32))
+    # and the closed loop's own record of the commanded voltages is the same run
+    assert np.array_equal(py_dbg[:, 4:6].astype(np.float64), trace.volts)
+    assert np.any(py_pwm[:, 0] > 0)
