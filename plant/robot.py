@@ -30,18 +30,32 @@ Integration scheme (per sub-step ``h = dt / substeps``)
    with ``tau_m(v)`` evaluated at every stage's own rate. The back-emf braking (up to ~250 1/s at joint 2)
    thus enters implicitly in each stage instead of one sub-step late, and rotor + link inertia are one
    matrix, so the scheme is stable at the 1 ms control period.
-3. The current is advanced with the ZOH update using the mean back-emf over the sub-step,
-   ``K_b n (theta_m,new - theta_m,old) / (n h)``, i.e. the exact motor-angle increment.
+   Electrical lag: the mean above holds the back-emf constant; with the rotor accelerating, the current
+   trails its quasi-static value by ~tau_e, which misses a torque ``lambda * acceleration`` with
+   ``lambda = n^2 K_m K_b ((1 - c) tau_e - c h/2) / R_a`` (0 <= lambda << n^2 J_m: 1e-3 of it at joint 1,
+   h = 0.5 ms). Being proportional to the acceleration it is folded exactly into the rotor inertia,
+   ``n^2 J_m - lambda``, whenever current can flow (not for an open-circuited armature). This makes the
+   electro-mechanical coupling second order in h (checked against a Radau solution of the full 6-state
+   ODE in the tests).
+3. The current is advanced by the exact ZOH response to a back-emf ramping linearly over the sub-step
+   from its start to its end value: ``i1 = a1 i0 + b1 (V_a - E0) - (1 - c) (E1 - E0) / R_a``. With the
+   bridge off and the diodes conducting, the current is kept one-signed (``V_a i <= 0``).
 
 Why RK4 and not a symplectic scheme: the arm's Hamiltonian is not separable (M depends on q), so the
 explicit symplectic schemes (Stormer-Verlet, symplectic Euler) are not symplectic in the (q, qd) form the
-plant needs, and the implicit ones need a nonlinear solve per step. RK4 is explicit, 4th order, and at the
-arm's frequencies (omega h < 0.01 at h = 0.25 ms) its secular energy error is O((omega h)^4) per period:
-tests/plant/test_plant_validation.py measures the drift on the unforced frictionless arm (and with the
-backlash springs, whose 120-140 rad/s contact modes stay at omega h ~ 0.03). The motor's mechanical ZOH
-block G2 = 1/(J_m s + B_m) describes the rotor alone; coupled to the arm, the rotor's pole moves with M(q),
-so G2's coefficients (see :func:`plant.motor.zoh_tf`) are an oracle for the free-rotor test, not a stage
-of the coupled update.
+plant needs, and the implicit ones (implicit midpoint) need a nonlinear solve per step. RK4 is explicit,
+4th order, and at the arm's frequencies (omega h ~ 0.005 at h = 0.5 ms) its secular energy error,
+O((omega h)^4) per period, is negligible: tests/plant/test_plant_validation.py measures a drift of
+~3e-13 of the potential-energy swing over 5 s for the unforced frictionless rigid arm, and ~1e-5 with the
+undamped backlash springs (contact modes of 120-140 rad/s, omega h ~ 0.07, and the kink at the band
+edge). Stability: RK4's real-axis limit is 2.78 / h; the stiffest rates here (back-emf braking ~250 1/s,
+friction slope near zero speed ~330 1/s on the bare link 2, contact damping ~60 1/s) stay below 0.2 / h at
+the default 2 sub-steps, and the electrical pole (~9000 1/s) never enters the RK4 stages at all.
+
+The motor's mechanical ZOH block G2 = 1/(J_m s + B_m) describes the rotor alone; coupled to the arm the
+rotor's pole moves with M(q) (this is exactly the pitfall), so G2's coefficients (see
+:func:`plant.motor.zoh_tf`) are the oracle of the free-rotor block-diagram test, not a stage of the
+coupled update; the rotor's B_m enters the coupled body as the viscous term n^2 B_m.
 
 Backlash width 0 on a joint selects the rigid branch for that joint (delta and its rate stay exactly 0 and
 the rotor inertia joins M(q)); a joint with width > 0 carries the compliant dead-band gear.
@@ -51,7 +65,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -200,6 +216,56 @@ class PlantParams:
     def replace(self, **changes: object) -> PlantParams:
         """A copy with ``changes`` applied (validated)."""
         return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, dict[str, float | int]]:
+        """Plain nested dict with the sections of ``plant/defaults.toml``."""
+        d: dict[str, dict[str, float | int]] = {"plant": {"dt": self.dt, "substeps": self.substeps}}
+        for section, obj in _sections(self).items():
+            d[section] = dataclasses.asdict(obj)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, dict[str, object]]) -> PlantParams:
+        """Build from a nested dict (e.g. parsed TOML); missing sections/keys keep the defaults.
+
+        Raises ValueError naming an unknown section or key, or any field outside its allowed range.
+        """
+        base = cls()
+        known = {"plant"} | set(_sections(base))
+        for section, table in data.items():
+            if section not in known:
+                raise ValueError(f"unknown plant parameter section [{section}]; allowed: {sorted(known)}")
+            if not isinstance(table, dict):
+                raise ValueError(f"plant parameter section [{section}] must be a table")
+        objs = {}
+        for section, obj in _sections(base).items():
+            table = dict(data.get(section, {}))
+            names = {f.name for f in dataclasses.fields(obj)}
+            for key in table:
+                if key not in names:
+                    raise ValueError(f"unknown key {key!r} in [{section}]; allowed: {sorted(names)}")
+            objs[section] = dataclasses.replace(obj, **table)
+        top = dict(data.get("plant", {}))
+        for key in top:
+            if key not in ("dt", "substeps"):
+                raise ValueError(f"unknown key {key!r} in [plant]; allowed: ['dt', 'substeps']")
+        return cls(motors=(objs["motor1"], objs["motor2"]), arm=objs["arm"], gears=objs["gears"],
+                   friction=(objs["friction1"], objs["friction2"]),
+                   backlash=(objs["backlash1"], objs["backlash2"]), encoders=objs["encoders"],
+                   dt=top.get("dt", base.dt), substeps=top.get("substeps", base.substeps))
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> PlantParams:
+        """Load a TOML parameter file (default: the packaged ``plant/defaults.toml``)."""
+        path = Path(__file__).with_name("defaults.toml") if path is None else Path(path)
+        with path.open("rb") as fh:
+            return cls.from_dict(tomllib.load(fh))
+
+
+def _sections(p: PlantParams) -> dict[str, object]:
+    return {"motor1": p.motors[0], "motor2": p.motors[1], "arm": p.arm, "gears": p.gears,
+            "friction1": p.friction[0], "friction2": p.friction[1], "backlash1": p.backlash[0],
+            "backlash2": p.backlash[1], "encoders": p.encoders}
 
 
 def pack(params: PlantParams) -> np.ndarray:
