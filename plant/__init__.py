@@ -1,4 +1,13 @@
 """The physical world: DC motors (ZOH-discretised), gears, friction, backlash, the 2-DOF arm, encoders.
 
 This package never imports :mod:`firmware`: the physics does not know the code that drives it.
+
+Modules
+-------
+``plant.motor``       ``MotorParams`` (study Table 3), ``zoh_tf`` (python-control ZOH of G1, G2; eq. 4g)
+``plant.arm``         ``ArmParams`` (Table 2 + tip payload), M(q), C(q, qd) qd, G(q), dynamics, kinematics
+``plant.drivetrain``  gears, PWM H-bridge, eq. 16 friction, backlash dead band, x4 quadrature encoders
+``plant.robot``       ``PlantParams`` (also from ``defaults.toml``), ``pack``, ``initial_state``, the
+                      numba kernel ``plant_step`` (one control period, batchable), ``Robot``
+``plant.bench``       ``python -m plant.bench``: ns per ``plant_step``
 """

@@ -158,7 +158,7 @@ def pack_arm(p: ArmParams) -> np.ndarray:
     return ac
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_mass(c2: float, s2: float, ac: np.ndarray) -> tuple[float, float, float]:
     """Mass matrix entries ``(M11, M12, M22)`` from ``cos q2, sin q2``."""
     a = ac[ARM_L1HX] * c2 - ac[ARM_L1HY] * s2
@@ -168,14 +168,14 @@ def k_mass(c2: float, s2: float, ac: np.ndarray) -> tuple[float, float, float]:
     return m11, m12, m22
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_coriolis(c2: float, s2: float, qd1: float, qd2: float, ac: np.ndarray) -> tuple[float, float]:
     """Coriolis/centrifugal vector ``C(q, qd) qd`` from ``cos q2, sin q2`` and the joint rates."""
     b = -(ac[ARM_L1HX] * s2 + ac[ARM_L1HY] * c2)
     return b * (2.0 * qd1 * qd2 + qd2 * qd2), -b * qd1 * qd1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_gravity(c1: float, s1: float, c12: float, s12: float, ac: np.ndarray) -> tuple[float, float]:
     """Gravity vector ``G(q)`` from the cosines/sines of ``q1`` and ``q1 + q2``."""
     g2 = ac[ARM_G_HX] * c12 - ac[ARM_G_HY] * s12

@@ -163,7 +163,7 @@ class EncoderParams:
                 raise ValueError(f"EncoderParams.{name} = {v!r} is outside the allowed range 1..1000000")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_friction(v: float, g1: float, g2: float, g3: float, g4: float, g5: float, g6: float) -> float:
     """Eq. 16 friction torque at joint rate ``v``."""
     f = g6 * v
@@ -177,7 +177,7 @@ def k_friction(v: float, g1: float, g2: float, g3: float, g4: float, g5: float, 
     return f
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_backlash(delta: float, ddelta: float, half_width: float, k: float, c: float) -> float:
     """Gear torque on the link from deflection ``delta`` and its rate (dead band +-half_width)."""
     if delta > half_width:
@@ -189,7 +189,7 @@ def k_backlash(delta: float, ddelta: float, half_width: float, k: float, c: floa
     return 0.0
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_armature_voltage(duty: float, direction: int, enable: bool, emf: float, v_supply: float) -> float:
     """H-bridge output voltage: PWM average when enabled, diode clamp of the back-emf when disabled."""
     if not enable:
@@ -198,7 +198,7 @@ def k_armature_voltage(duty: float, direction: int, enable: bool, emf: float, v_
     return d * v_supply if direction != 0 else -d * v_supply
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def k_encoder(theta_m: float, counts_per_rad: float) -> np.int64:
     """x4 quadrature count of a motor-shaft angle (0 at power-up)."""
     return np.int64(math.floor(theta_m * counts_per_rad))

@@ -318,7 +318,7 @@ def initial_state(params: PlantParams, q0: tuple[float, float] = (0.0, 0.0)) -> 
     return s
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _motor_torque_coefs(pc: np.ndarray, o: int, i0: float, v: float, duty: float, direction: int,
                         enable: bool) -> tuple[float, float, float, float, bool]:
     """Per sub-step affine motor torque ``A - D v``, effective rotor inertia, armature voltage, open flag."""
@@ -334,7 +334,7 @@ def _motor_torque_coefs(pc: np.ndarray, o: int, i0: float, v: float, duty: float
     return a, d, pc[o + M_J] - pc[o + M_LAG], va, False
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1: float, open_circuit: bool,
                     regen: bool) -> float:
     """Exact armature current after a sub-step for a back-emf ramping from K_b n v0 to K_b n v1."""
@@ -349,7 +349,7 @@ def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1:
     return i
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _joint_terms(pc: np.ndarray, o: int, w: float, dl: float, dd: float, a: float,
                  d: float, jm: float) -> tuple[float, float, float]:
     """(torque on the link, net torque on the rotor, rotor inertia to add to M) for one joint."""
@@ -360,7 +360,7 @@ def _joint_terms(pc: np.ndarray, o: int, w: float, dl: float, dd: float, a: floa
     return tg - fr, (a - d * (w + dd) - tg) / jm, 0.0
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _acc(pc: np.ndarray, q1: float, q2: float, w1: float, w2: float, d1: float, d2: float, dd1: float,
          dd2: float, a1: float, b1: float, j1: float, a2: float, b2: float,
          j2: float) -> tuple[float, float, float, float]:

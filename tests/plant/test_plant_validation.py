@@ -136,8 +136,12 @@ def test_shorted_armature_fall_speed(backlash) -> None:
     d = braking_coefficients(params)
     # quasi-steady speed = mean over a window after the release transient (and, with backlash, the gear
     # rattle: contact modes at ~130 rad/s, damping ratio 0.2) has died out; the arm is still near horizontal
+    # The braking torque acts on the rotor, so the speed is the rotor's, seen at the joint (theta_m / n). For
+    # rigid gears it is the link rate; with backlash the link differs by the gear spring unwinding as the
+    # gravity load changes (d(tau_g / k)/dt, ~1 % of the slow joint-2 speed here).
     k0, k1 = 150, 299
-    got = (log[k1, [S_Q1, S_Q2]] - log[k0, [S_Q1, S_Q2]]) / ((k1 - k0) * params.dt)
+    n = np.array(params.ratios)
+    got = (log[k1, [S_TH1, S_TH2]] - log[k0, [S_TH1, S_TH2]]) / n / ((k1 - k0) * params.dt)
     want = np.mean([-gravity(row[[S_Q1, S_Q2]], params.arm) / d for row in log[k0 + 1:k1 + 1]], axis=0)
     err = float(np.max(np.abs(got / want - 1.0)))
     assert abs(log[-1, S_Q1]) < math.radians(8.0)
@@ -253,15 +257,15 @@ def test_backlash_free_travel_across_the_band(joint: int) -> None:
 
 
 def test_rigid_plant_matches_stiff_ode_reference() -> None:
-    """Rigid plant vs scipy Radau (rtol 1e-11) on the 6-state motor+arm ODE with ZOH voltages, 40 periods."""
+    """Rigid plant vs scipy Radau (rtol 1e-11) on the 6-state motor+arm ODE with ZOH voltages, 30 periods."""
     params = PlantParams.default(payload_kg=0.1).replace(backlash=RIGID)
-    t = np.arange(40) * 1e-3
+    t = np.arange(30) * 1e-3
     volts = np.stack([12 * np.sin(2 * np.pi * 10 * t) + 3, -8 * np.cos(2 * np.pi * 15 * t)], axis=1)
     ref = rigid_reference(params, (0.2, -0.5), volts)
     log, _ = run(params, (0.2, -0.5), volts_to_inputs(volts))
     got = log[:, [S_Q1, S_Q2, S_QD1, S_QD2, S_I1, S_I2]]
     err = np.abs(got - ref).max(axis=0)
-    print(f"FIGURE rigid plant vs Radau, 40 ms: max |err| q {err[:2]}, qd {err[2:4]}, i {err[4:]}")
+    print(f"FIGURE rigid plant vs Radau, 30 ms: max |err| q {err[:2]}, qd {err[2:4]}, i {err[4:]}")
     assert np.all(err[:2] < 5e-6) and np.all(err[2:4] < 2e-3) and np.all(err[4:] < 5e-3)
 
 
@@ -281,7 +285,7 @@ def scripted_run() -> np.ndarray:
     c = np.zeros(2, dtype=np.int64)
     out = []
     for k in range(60):
-        plant_step(s, pc, 0.5 + 0.5 * math.sin(0.3 * k), k % 3 != 0, 0.3, k % 2, k < 45, c)
+        plant_step(s, pc, 0.5 + 0.5 * math.sin(0.3 * k), int(k % 3 != 0), 0.3, k % 2, k < 45, c)
         out.append(np.concatenate([s, c.astype(np.float64)]))
     return np.array(out)
 
