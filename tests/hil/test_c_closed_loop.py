@@ -107,6 +107,7 @@ def test_c_closed_loop_early_stop_equals_direct_loop(lib, early_stop: EarlyStop,
 
 RIGID = PlantParams.default().replace(backlash=(BacklashParams(), BacklashParams()))
 MIXED = PlantParams.default().replace(backlash=(BacklashParams.joint1(), BacklashParams()))
+PLANTS = [(pp, pack(pp)) for pp in (PlantParams.default(), RIGID, MIXED)]  # pack runs python-control: once
 FIN = {"allow_nan": False, "allow_infinity": False}
 
 
@@ -124,8 +125,7 @@ FIN = {"allow_nan": False, "allow_infinity": False}
          dd=[-1.646140094547437, 0.11038692879557432], duty=[0.5, 0.5], dirs=[1, 0], enable=False, which=0,
          steps=1)
 def test_c_plant_step_equals_numba(lib, q, qd, cur, dl, dd, duty, dirs, enable, which, steps) -> None:
-    pp = (PlantParams.default(), RIGID, MIXED)[which]
-    pcoef = pack(pp)
+    pp, pcoef = PLANTS[which]
     s = initial_state(pp, (q[0], q[1]))
     s[[S_QD1, S_QD2]] = qd
     s[[S_I1, S_I2]] = cur
