@@ -41,6 +41,12 @@ def _controllers() -> dict[str, ControllerSpec]:
                               pid.GAIN_HI, pid.encode_gains),
     }
     # --- FLIC / SMC: add "flic" and "smc" entries here -------------------------------------------------
+    from firmware import flic, smc
+
+    specs["flic"] = ControllerSpec(flic.make_flic_step, flic.N_STATE, flic.GAIN_NAMES, flic.DEFAULT_GAINS,
+                                   flic.GAIN_LO, flic.GAIN_HI, flic.encode_gains)
+    specs["smc"] = ControllerSpec(smc.make_smc_step, smc.N_STATE, smc.GAIN_NAMES, smc.DEFAULT_GAINS,
+                                  smc.GAIN_LO, smc.GAIN_HI, smc.encode_gains)
     return specs
 
 
