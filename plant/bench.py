@@ -1,7 +1,7 @@
 """Time the compiled plant kernel: ``python -m plant.bench [--steps N]``.
 
 Prints nanoseconds per :func:`plant.robot.plant_step` (one 1 ms control period) for the default plant
-(backlash on), the rigid-gear plant and a few sub-step counts, single-threaded, best of five repeats.
+(backlash on), the rigid-gear plant and a few sub-step counts, single-threaded, best of five repeats of process CPU time.
 """
 
 from __future__ import annotations
@@ -24,16 +24,16 @@ def _drive(state: np.ndarray, pcoef: np.ndarray, n: int, counts: np.ndarray) -> 
 
 
 def ns_per_step(params: PlantParams, steps: int, repeats: int = 5) -> float:
-    """Best-of-``repeats`` wall time per plant step [ns]."""
+    """Best-of-``repeats`` CPU time per plant step [ns]."""
     pc = pack(params)
     counts = np.zeros(2, dtype=np.int64)
     _drive(initial_state(params), pc, 10, counts)  # compile
     best = float("inf")
     for _ in range(repeats):
         s = initial_state(params)
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: robust to other processes sharing the cores
         _drive(s, pc, steps, counts)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best / steps * 1e9
 
 
