@@ -1,7 +1,8 @@
 """Time the compiled plant kernel: ``python -m plant.bench [--steps N]``.
 
 Prints nanoseconds per :func:`plant.robot.plant_step` (one 1 ms control period) for the default plant
-(backlash on), the rigid-gear plant and a few sub-step counts, single-threaded, best of five repeats of process CPU time.
+(backlash on), the rigid-gear plant and a few sub-step counts, single-threaded, best of five repeats of
+process CPU time.
 """
 
 from __future__ import annotations

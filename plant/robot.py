@@ -352,7 +352,11 @@ def _current_update(pc: np.ndarray, o: int, i0: float, va: float, v0: float, v1:
 @numba.njit(cache=True)
 def _joint_terms(pc: np.ndarray, o: int, w: float, dl: float, dd: float, a: float,
                  d: float, jm: float) -> tuple[float, float, float]:
-    """(torque on the link, net torque on the rotor, rotor inertia to add to M) for one joint."""
+    """(torque on the link, rotor acceleration, rotor inertia to add to M) for one joint.
+
+    Rigid gear: the rotor joins the link (its inertia is added to M, its torque acts on the link).
+    Compliant gear: the link feels the gear torque, the rotor accelerates on its own.
+    """
     fr = k_friction(w, pc[o + F_G1], pc[o + F_G2], pc[o + F_G3], pc[o + F_G4], pc[o + F_G5], pc[o + F_G6])
     if pc[o + BL_RIGID] != 0.0:
         return a - d * w - fr, 0.0, jm
@@ -382,8 +386,9 @@ def _acc(pc: np.ndarray, q1: float, q2: float, w1: float, w2: float, d1: float, 
     inv = 1.0 / (m11 * m22 - m12 * m12)
     qa1 = (m22 * r1 - m12 * r2) * inv
     qa2 = (m11 * r2 - m12 * r1) * inv
-    e1 = 0.0 if jr1 != 0.0 else am1 - qa1
-    e2 = 0.0 if jr2 != 0.0 else am2 - qa2
+    # rigid gear: no deflection; compliant: the rotor's acceleration minus the link's
+    e1 = 0.0 if pc[o1 + BL_RIGID] != 0.0 else am1 - qa1
+    e2 = 0.0 if pc[o2 + BL_RIGID] != 0.0 else am2 - qa2
     return qa1, qa2, e1, e2
 
 
