@@ -40,7 +40,8 @@ Fixed point: the chip does not run 10 ``exp`` and ~1000 min/max per joint in IQ;
 precomputed surface. :func:`surface_table` samples :func:`flc_f32` on a 65 x 65 grid (x nodes -1 + i/32,
 y nodes -10 + j * 0.3125; 16.9 kB of int32 flash on the F28335) and stores IQ values (Q20 V, ``_IQ``
 truncation, so the table is exactly odd too). :func:`surface_iq` interpolates it bilinearly in integer
-arithmetic (cell index and Q20 fraction from the inputs, products floored like ``_IQmpy``): floor is
+arithmetic (cell index and Q20 fraction from the inputs, the y position by the exact ratio 16/5 so that
+every node, and the origin, is hit exactly; products floored like ``_IQmpy``): floor is
 monotone, so the interpolated surface is non-decreasing in x and y wherever the table is. The worst-case
 difference to :func:`flc_f32` is :data:`SURFACE_BOUND_V` (measured on a dense grid, asserted by the tests;
 the surface has kinks from min/max, so the error falls only linearly with the node spacing: 0.29 V at 33 x 33,
@@ -210,8 +211,7 @@ def flc_f32(x, y):
 N_T = 65  # table nodes per axis
 CELL_BITS = 5  # x: 2 / 2**5 per cell
 Q_F = 20  # cell fraction format
-Y_CELLS_PER_UNIT = (N_T - 1) / (2.0 * DE_RANGE)  # 3.2 cells per rad/s
-K_Y_Q24 = np.int64(iqmath.iq(Y_CELLS_PER_UNIT, 24))
+Y_CELL_NUM, Y_CELL_DEN = 16, 5  # 3.2 = (N_T - 1) / (2 DE_RANGE) cells per rad/s, as an exact ratio
 ONE_X = np.int64(1 << Q_X)
 TEN_Y = np.int64(iqmath.iq(DE_RANGE, Q.Q_RATE))
 ONE_F = np.int64(1 << Q_F)
@@ -219,8 +219,9 @@ LAST_CELL = np.int64(N_T - 2)
 
 #: Worst case |surface_iq - flc_f32| [V] on the same inputs (measured on a dense grid, see the tests).
 SURFACE_BOUND_V = 0.16
-#: Worst case |surface_iq(-x, -y) + surface_iq(x, y)| in Q20 LSB.
-ODD_BOUND_LSB = 4
+#: Bound on |surface_iq(-x, -y) + surface_iq(x, y)| in Q20 LSB: each side is within (-2, 0] LSB of the exact
+#: bilinear value (three floored products), plus <= 1 LSB of y position asymmetry; measured max 3.
+ODD_BOUND_LSB = 5
 
 
 def _table_nodes() -> tuple[np.ndarray, np.ndarray]:
@@ -248,7 +249,7 @@ def surface_iq(table, x, y):
     All intermediates are bounded int64 registers: positions < 2**27, differences < 2**26, products < 2**47.
     """
     px = (x + ONE_X) * 2  # cells * 2**20: (x + 1) * 32 cells, x in Q24 -> exact
-    py = iqmath.iqmpy(y + TEN_Y, K_Y_Q24, 24)  # (y + 10) * 3.2 cells, Q20
+    py = (y + TEN_Y) * Y_CELL_NUM // Y_CELL_DEN  # (y + 10) * 3.2 cells, Q20: exact on the nodes, >= 0
     ix = px >> Q_F
     fx = px - (ix << Q_F)
     if ix > LAST_CELL:
@@ -375,7 +376,8 @@ def table_header() -> str:
         "#ifndef DSPTWIN_FLIC_TABLE_H", "#define DSPTWIN_FLIC_TABLE_H", "", "#include <stdint.h>", "",
         f"#define FLIC_N_U {N_U}", f"#define FLIC_HALF_U {HALF_U}", f"#define FLIC_N_T {N_T}",
         f"#define FLIC_KE {_hexf(KE)}", f"#define FLIC_KD {_hexf(KD)}",
-        f"#define FLIC_K_Y_Q24 {int(K_Y_Q24)}", f"#define FLIC_TEN_Y {int(TEN_Y)}", "",
+        f"#define FLIC_Y_NUM {Y_CELL_NUM}", f"#define FLIC_Y_DEN {Y_CELL_DEN}",
+        f"#define FLIC_TEN_Y {int(TEN_Y)}", "",
     ]
     fl = {"FLIC_CE": CE, "FLIC_CD": CD, "FLIC_U": U}
     for name, arr in fl.items():

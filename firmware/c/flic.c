@@ -65,7 +65,7 @@ int64_t flic_surface_iq(int64_t x, int64_t y)
     const int64_t one_f = (int64_t)1 << 20;
     const int64_t last = FLIC_N_T - 2;
     const int64_t px = (x + ((int64_t)1 << FLIC_Q_X)) * 2;
-    const int64_t py = iq_mpy(y + FLIC_TEN_Y, FLIC_K_Y_Q24, 24);
+    const int64_t py = (y + FLIC_TEN_Y) * FLIC_Y_NUM / FLIC_Y_DEN; /* >= 0: '/' is floor */
     int64_t ix = px >> 20, iy = py >> 20, fx, fy, r0, r1, v00, v01, v10, v11, top, bot;
     fx = px - ix * one_f;
     fy = py - iy * one_f;

@@ -10,7 +10,8 @@
 #define FLIC_N_T 65
 #define FLIC_KE 0x1.638e38p+2f
 #define FLIC_KD 0x1.c71c72p-5f
-#define FLIC_K_Y_Q24 53687091
+#define FLIC_Y_NUM 16
+#define FLIC_Y_DEN 5
 #define FLIC_TEN_Y 10485760
 
 static const float FLIC_CE[5] = {
