@@ -1,0 +1,47 @@
+"""Acceptance runs on the full 28 s task (marked slow: CI runs them with ``-m slow``).
+
+They check the figures the issues set as targets that can be asserted without a stopwatch: the PSO-tuned
+fixed-point PID tracks to below 0.02 deg MRSE and 5x better than its starting gains, every controller and
+arithmetic completes the task, and the CAN loop reproduces the direct loop over the whole task.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware import make_firmware
+from firmware.registry import CONTROLLER_NAMES
+from hil.canrun import run_can
+from hil.loop import simulate
+from plant.robot import PlantParams
+from tuning.tune import tune
+
+pytestmark = pytest.mark.slow
+
+def test_pso_tuned_fixed_point_pid_meets_the_target() -> None:
+    tr = tune("pid", "fixed", "pso", particles=16, iterations=30, seed=1, payload_kg=0.0)
+    best, start = tr.result.best_cost, tr.start_cost
+    assert best < 0.02, best
+    assert start / best >= 5.0, (start, best)
+
+
+@pytest.mark.parametrize("arith", ["fixed", "float"])
+@pytest.mark.parametrize("controller", CONTROLLER_NAMES)
+@pytest.mark.parametrize("payload", [0.0, 0.3])
+def test_every_controller_completes_the_task(controller: str, arith: str, payload: float) -> None:
+    fw = make_firmware(controller, arith)
+    trace = simulate(fw, plant_params=PlantParams.default(payload_kg=payload))
+    assert trace.stop_reason == "completed" and len(trace.t) == 28_000
+    assert np.all(trace.fault == 0)
+    assert np.all(np.abs(trace.volts) <= 24.0)
+    mrse = np.degrees(np.hypot(trace.error[:, 0], trace.error[:, 1])).mean()
+    assert mrse < 1.0, mrse  # untuned defaults: tracking, not a target figure
+
+
+def test_full_task_over_virtual_can_equals_direct_loop() -> None:
+    fw = make_firmware("pid", "fixed")
+    direct = simulate(fw)
+    res = run_can(fw, seconds=28.0, interface="virtual", channel="acceptance-full")
+    for field in ("q_des", "q_true", "q_meas", "volts", "fault"):
+        assert np.array_equal(getattr(direct, field), getattr(res.trace, field)), field
