@@ -1,0 +1,150 @@
+"""Bit-exactness of the FLIC and SMC C code (firmware/c/flic.c, smc.c) against the Python firmware, plain and
+under UBSan: surfaces, controller steps on hypothesis inputs with extremes, the whole ISR on the stored 28 s
+input trace; and compiled vs interpreted (NUMBA_DISABLE_JIT=1) Python."""
+
+import ctypes
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from test_fw_c_exact import make_trace, run_python_trace
+
+from firmware import arith, cbuild, flic, isr, make_firmware, model, smc
+from firmware import qformats as Q
+from firmware.cbuild import ptr
+from firmware.kernel import kernel
+
+ROOT = Path(__file__).resolve().parents[2]
+CTRL = {"flic": flic, "smc": smc}
+STEPS = {(c, A.name): kernel(m.__dict__[f"make_{c}_step"](A)) for c, m in CTRL.items()
+         for A in (arith.IQ, arith.F32)}
+TABLE = flic.surface_table()
+
+
+def _declare(lib):
+    lib.flic_flc_f32.argtypes = [ctypes.c_float, ctypes.c_float]
+    lib.flic_flc_f32.restype = ctypes.c_float
+    lib.flic_surface_iq.argtypes = [ctypes.c_int64, ctypes.c_int64]
+    lib.flic_surface_iq.restype = ctypes.c_int64
+    for c in CTRL:
+        for sfx in ("iq", "f32"):
+            getattr(lib, f"{c}_run_{sfx}").argtypes = [ctypes.c_void_p] * 5
+            getattr(lib, f"{c}_run_{sfx}").restype = None
+    return lib
+
+
+@given(x=st.floats(-1.0, 1.0, width=32), y=st.floats(-10.0, 10.0, width=32),
+       xi=st.one_of(st.integers(-(1 << 24), 1 << 24), st.sampled_from([-(1 << 24), 0, 1 << 24])),
+       yi=st.one_of(st.integers(-10 << 20, 10 << 20), st.sampled_from([-10 << 20, 0, 10 << 20])))
+def test_surfaces_bit_exact(clib, x, y, xi, yi) -> None:
+    lib = _declare(clib)
+    assert np.float32(flic.flc_f32(np.float32(x), np.float32(y))).tobytes() == \
+        np.float32(lib.flic_flc_f32(x, y)).tobytes()
+    assert flic.surface_iq(TABLE, np.int64(xi), np.int64(yi)) == lib.flic_surface_iq(xi, yi)
+
+
+EXTREME_ANG = st.one_of(st.floats(-2 * np.pi, 2 * np.pi), st.floats(-120.0, 120.0),
+                        st.sampled_from([0.0, 1e-7, -1e-7, 2 * np.pi, -2 * np.pi]))
+SIG = st.one_of(st.floats(-50.0, 50.0), st.sampled_from([0.0, 2000.0, -2000.0]))
+
+
+def _gains(c):
+    m = CTRL[c]
+    return st.tuples(*[st.one_of(st.floats(float(lo), float(hi)), st.sampled_from([float(lo), float(hi)]))
+                       for lo, hi in zip(m.GAIN_LO, m.GAIN_HI, strict=True)])
+
+
+@pytest.mark.parametrize("c", ["flic", "smc"])
+@pytest.mark.parametrize("A", [arith.IQ, arith.F32], ids=["fixed", "float"])
+@given(data=st.data())
+def test_controller_steps_bit_exact(clib, c, A, data) -> None:
+    lib = _declare(clib)
+    m = CTRL[c]
+    gains = data.draw(_gains(c))
+    opts = {"phi": data.draw(st.sampled_from([0.0, 1e-3, 0.5, 100.0]))} if c == "smc" else {}
+    g = m.encode_gains(np.array(gains), A, fc_hz=data.draw(st.floats(1.0, 500.0)), **opts)
+    seq = data.draw(st.lists(st.tuples(*[EXTREME_ANG] * 4, *[SIG] * 6), min_size=1, max_size=15))
+    cs_py = np.zeros(m.N_STATE, A.dtype)
+    cs_c = cs_py.copy()
+    run_c = getattr(lib, f"{c}_run_{'iq' if A.fixed else 'f32'}")
+    for v in seq:
+        ref = np.zeros(isr.N_REF, A.dtype)
+        ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode(v[0:2], Q.Q_ANGLE)
+        ref[isr.REF_QD1:isr.REF_QD2 + 1] = A.encode(v[4:6], Q.Q_RATE)
+        ref[isr.REF_QDD1:isr.REF_QDD2 + 1] = A.encode(v[6:8], Q.Q_ACC)
+        ref[isr.REF_TAU1:isr.REF_TAU2 + 1] = A.encode(v[8:10], Q.Q_TORQUE)
+        qm = A.encode(v[2:4], Q.Q_ANGLE)
+        out_py, out_c = np.zeros(2, A.dtype), np.zeros(2, A.dtype)
+        STEPS[(c, A.name)](cs_py, g, ref, qm, out_py)
+        run_c(ptr(cs_c), ptr(g), ptr(ref), ptr(qm), ptr(out_c))
+        assert out_py.tobytes() == out_c.tobytes()
+        assert cs_py.tobytes() == cs_c.tobytes()
+        assert np.all(np.abs(A.decode(out_py, Q.Q_VOLT)) <= Q.V_LIMIT)
+
+
+def _run_c_trace(lib, fw, ctrl, gains, c1, c2, rx, clear_at=(10100, 20100)):
+    s, cs = fw.new_state()
+    n = len(c1)
+    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
+    sfx = "iq" if fw.arith == "fixed" else "f32"
+    run = getattr(lib, f"isr_run_trace_{sfx}")
+    step = cbuild.fn_ptr(lib, f"{ctrl}_run_{sfx}")
+    bounds = [0, *clear_at, n]
+    c1, c2, rx = (np.ascontiguousarray(a) for a in (c1, c2, rx))
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        if a in clear_at:
+            isr.request_fault_clear(s)
+        run(ptr(s), ptr(cs), fw.n_ctrl, ptr(gains), b - a, ptr(c1[a:]), ptr(c2[a:]), ptr(rx[a:]),
+            ptr(pwm_all[a:]), ptr(dbg_all[a:]), step, ptr(model.MODEL))
+    return s, cs, pwm_all, dbg_all
+
+
+@pytest.mark.parametrize("ctrl", ["flic", "smc"])
+@pytest.mark.parametrize("arith_name", ["fixed", "float"])
+def test_isr_bit_exact_on_28s_trace(clib, ctrl, arith_name) -> None:
+    fw = make_firmware(ctrl, arith_name)
+    g = fw.encode_gains(fw.default_gains)
+    c1, c2, rx = make_trace()
+    py = run_python_trace(fw, g, c1, c2, rx)
+    c = _run_c_trace(_declare(clib), fw, ctrl, g, c1, c2, rx)
+    for a, b in zip(py, c, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert np.any(py[2][:, 0] > 0) and np.any(py[2][:, 2] > 0)  # the trace drives the PWM
+
+
+_SCRIPT = """
+import hashlib, json, sys
+import numpy as np
+from firmware import make_firmware
+out = {}
+for ctrl in ("flic", "smc"):
+    for ar in ("fixed", "float"):
+        fw = make_firmware(ctrl, ar)
+        g = fw.encode_gains(fw.default_gains)
+        s, cs = fw.new_state()
+        pwm, dbg = fw.new_outputs()
+        h = hashlib.sha256()
+        for k in range(300):
+            c = np.int64((k * 37) % 2000 - 1000) % 2**32
+            fw.isr(s, cs, g, c, np.int64((k * 11) % 500) , True, pwm, dbg)
+            h.update(pwm.tobytes() + dbg.tobytes() + cs.tobytes())
+        out[ctrl + ar] = h.hexdigest()
+json.dump(out, sys.stdout)
+"""
+
+
+def test_compiled_and_interpreted_identical() -> None:
+    runs = []
+    for jit_off in ("0", "1"):
+        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
+        proc = subprocess.run([sys.executable, "-c", _SCRIPT], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=900)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout))
+    assert runs[0] == runs[1] and len(runs[0]) == 4
