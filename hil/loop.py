@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, lru_cache
 
 import numba
 import numpy as np
@@ -185,6 +185,12 @@ def _make_run(isr, step):
     return run_one_jit, closure_kernel(run_batch, parallel=True)
 
 
+@lru_cache(maxsize=32)
+def _packed(plant_params: PlantParams) -> np.ndarray:
+    """``pack(plant_params)``, computed once per plant (python-control's ZOH costs milliseconds)."""
+    return pack(plant_params)
+
+
 def _limits(early_stop: EarlyStop, dt: float) -> np.ndarray:
     return np.array([early_stop.max_error_rad, round(early_stop.max_saturated_s / dt), early_stop.v_limit])
 
@@ -225,7 +231,7 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantP
     encoded = fw.encode_gains(gains_si)
     sys_state, ctrl_state = fw.new_state()
     pstate = initial_state(plant_params)
-    pcoef = pack(plant_params)
+    pcoef = _packed(plant_params)
     record = np.zeros((n_ticks, N_RECORD), np.float64)
     cost = np.zeros(1)
     run_one, _ = _make_run(fw.isr, plant_step)
@@ -296,6 +302,6 @@ def simulate_batch(fw: Firmware, gains: np.ndarray, plant_params: PlantParams | 
     ticks = np.zeros(n, np.int64)
     reasons = np.zeros(n, np.int64)
     _, run_batch = _make_run(fw.isr, plant_step)
-    run_batch(sys_states, ctrl_states, encoded, pstates, pack(plant_params), n_ticks, 1.0 / fw.tbprd,
+    run_batch(sys_states, ctrl_states, encoded, pstates, _packed(plant_params), n_ticks, 1.0 / fw.tbprd,
               _limits(early_stop, plant_params.dt), costs, ticks, reasons)
     return BatchResult(costs=costs, ticks=ticks, stop_reasons=[STOP_NAMES[int(r)] for r in reasons])
