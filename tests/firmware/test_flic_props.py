@@ -164,8 +164,8 @@ def test_fixed_within_bound_of_float(gains, seq) -> None:
     fo, fs, _ = run(arith.F32, seq, g=g_f)
     io, _, _ = run(arith.IQ, seq, g=g_iq)
     # documented domain of the bound: no step at the output limit (there the conditional integration of the
-    # two arithmetics may hold on different periods) and the filtered de/dt inside the Q20 range (+-2048 rad/s;
-    # beyond it the IQ filter state saturates where float32 does not, as for the PID)
+    # two arithmetics may hold on different periods) and the filtered de/dt inside the Q20 range
+    # (+-2048 rad/s; beyond it the IQ filter state saturates where float32 does not, as for the PID)
     assume(np.all(np.abs(fo) < Q.V_LIMIT - 0.5) and np.all(np.abs(io) < Q.V_LIMIT - 0.5))
     assume(np.all(np.abs(fs[:, [flic.X_D, flic.NPJ + flic.X_D]]) < 2000.0))
     # surface bound + input quantisation (angles Q24 vs float32, slope <= 40 V per unit x) + filter rounding
