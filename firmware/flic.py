@@ -82,7 +82,10 @@ N_GAINS = 2 * NGJ
 GAIN_NAMES = ("fkp1", "fkd1", "fki1", "fkp2", "fkd2", "fki2")
 DEFAULT_GAINS = np.array([10.0, 1.0, 300.0, 10.0, 1.0, 300.0])
 GAIN_LO = np.zeros(6)
-GAIN_HI = np.array([2000.0, 100.0, 20000.0, 2000.0, 100.0, 20000.0])
+# The surface's slopes at the origin are ~20 V per unit of x and ~2 V per rad/s of y, so fkp, fkd act like
+# PID gains kp = 20 fkp, kd = 2 fkd: past fkp ~ 160-290 (depending on fkd) the linearised loop is unstable (a
+# limit cycle about zero error, tuning/screening.py); the bounds keep the search where the screen passes most.
+GAIN_HI = np.array([200.0, 20.0, 20000.0, 200.0, 20.0, 20000.0])
 
 GAIN_Q = (Q.Q_GAIN, Q.Q_GAIN, Q.Q_COEF, Q.Q_COEF, Q.Q_GAIN)
 #: ``(name, Q)`` of each entry of the encoded gain array (the C header exporter writes these).

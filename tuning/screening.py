@@ -15,9 +15,10 @@ pose. What remains is the motor with its reflected load (states ``q, qd, i``)::
 discretised by zero-order hold at the control period with python-control (``control.c2d``), from the
 armature voltage to the joint angle. Joint 1's inertia ``M_11`` depends on the elbow angle, so joint 1 is
 checked at ``q2 = 0, pi/2, pi`` (its extremes and middle); ``M_22`` is constant. The controller is the
-firmware's discrete law, linearised where it is non-linear (see each ``_controller_tf``); the ISR applies its
-output in the period it samples (no extra delay), as the loop does. The closed loop is
-``C(z) G(z) / (1 + C(z) G(z))`` (``control.feedback``); feed-forward does not change its poles.
+firmware's discrete law, linearised where it is non-linear (``_pid_tf``, ``_flic_tf``, ``_smc_tf``); the ISR
+applies its output in the period it samples (no extra delay), as the loop does. The closed loop is
+``C(z) G(z) / (1 + C(z) G(z))``; its poles are the roots of ``den_C den_G + num_C num_G`` (the same as
+``control.feedback`` gives, tested). Feed-forward does not change them.
 """
 
 from __future__ import annotations
@@ -71,12 +72,15 @@ def joint_plant(plant_params: PlantParams, joint: int, q2: float) -> tuple[np.nd
     return np.asarray(tf.num[0][0], dtype=np.float64), np.asarray(tf.den[0][0], dtype=np.float64)
 
 
-def _pid_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The firmware PID (firmware.pid): ``kp + ki dt / (z - 1) + kd b (z - 1) / (z - a)``."""
+def _pid_like_tf(kp: float, ki: float, kd: float, fc_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``kp + ki dt / (z - 1) + kd b (z - 1) / (z - a)``: the firmware's discrete PID structure.
+
+    Proportional on e_k, integral I_{k-1} (forward Euler, so the integrator acts one period later), and the
+    derivative through the backward-Euler low pass of :func:`firmware.pid.filter_coefficients`.
+    """
     from firmware import pid
 
-    kp, ki, kd = gains[3 * joint: 3 * joint + 3]
-    a, b = pid.filter_coefficients(fw.options.get("fc_hz", pid.DEFAULT_FC_HZ), dt)
+    a, b = pid.filter_coefficients(fc_hz, dt)
     zm1, zma = np.array([1.0, -1.0]), np.array([1.0, -a])
     if ki == 0.0:  # no integrator: its pole at z = 1 would be a cancelled, never-excited mode
         return np.polyadd(kp * zma, kd * b * zm1), zma
@@ -84,7 +88,57 @@ def _pid_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.
     return num, np.polymul(zm1, zma)
 
 
-_CONTROLLER_TF = {"pid": _pid_tf}
+def _fc(fw: Firmware) -> float:
+    from firmware import pid
+
+    return float(fw.options.get("fc_hz", pid.DEFAULT_FC_HZ))
+
+
+def _pid_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The firmware PID (firmware.pid), exactly linear below saturation."""
+    kp, ki, kd = gains[3 * joint: 3 * joint + 3]
+    return _pid_like_tf(kp, ki, kd, _fc(fw), dt)
+
+
+@lru_cache(maxsize=1)
+def flc_slopes() -> tuple[float, float]:
+    """Slopes (V per unit input) of the float32 fuzzy surface at the origin, by central differences."""
+    from firmware.flic import flc_f32
+
+    h, zero = np.float32(1e-3), np.float32(0.0)
+    sx = (float(flc_f32(h, zero)) - float(flc_f32(-h, zero))) / (2 * float(h))
+    sy = (float(flc_f32(zero, h)) - float(flc_f32(zero, -h))) / (2 * float(h))
+    return sx, sy
+
+
+def _flic_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """FLIC (firmware.flic) linearised at zero error: ``FLC(fkp e, fkd de) ~ sx fkp e + sy fkd de``.
+
+    Its integral and derivative filter are the PID's, so the linear law is a PID with
+    ``kp = sx fkp, kd = sy fkd, ki = fki``.
+    """
+    fkp, fkd, fki = gains[3 * joint: 3 * joint + 3]
+    sx, sy = flc_slopes()
+    return _pid_like_tf(sx * fkp, fki, sy * fkd, _fc(fw), dt)
+
+
+def _smc_tf(fw: Firmware, gains: np.ndarray, joint: int, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """SMC (firmware.smc) inside its boundary layer, where ``u_c = (k / phi) sigma`` is linear.
+
+    The error feedback is then ``(k/phi) S1 e + ((c_acc S1 - c_vel) + k/phi) z2`` with ``z2`` the filtered
+    derivative: a PD law. With ``phi = 0`` (pure sign) the law has no linearisation: None (not screened).
+    """
+    from firmware import smc
+
+    phi = float(fw.options.get("phi", smc.DEFAULT_PHI))
+    if phi == 0.0:
+        return None
+    s1, k = gains[2 * joint: 2 * joint + 2]
+    c_acc, c_vel, _ = smc.model_coefficients()[joint]
+    return _pid_like_tf(k / phi * s1, 0.0, c_acc * s1 - c_vel + k / phi, _fc(fw), dt)
+
+
+_CONTROLLER_TF = {"pid": _pid_tf, "flic": _flic_tf, "smc": _smc_tf}
 
 
 def closed_loop_poles(fw: Firmware, gains: np.ndarray, plant_params: PlantParams) -> list[np.ndarray]:
@@ -105,7 +159,10 @@ def closed_loop_poles(fw: Firmware, gains: np.ndarray, plant_params: PlantParams
     gains = np.asarray(gains, dtype=np.float64)
     poles = []
     for joint in range(2):
-        num_c, den_c = make_tf(fw, gains, joint, plant_params.dt)
+        tf = make_tf(fw, gains, joint, plant_params.dt)
+        if tf is None:
+            continue
+        num_c, den_c = tf
         for q2 in ELBOW_POSES if joint == 0 else ELBOW_POSES[:1]:
             num_g, den_g = joint_plant(plant_params, joint, q2)
             poles.append(np.roots(np.polyadd(np.polymul(den_c, den_g), np.polymul(num_c, num_g))))
@@ -115,8 +172,6 @@ def closed_loop_poles(fw: Firmware, gains: np.ndarray, plant_params: PlantParams
 def is_stable(fw: Firmware, gains: np.ndarray, plant_params: PlantParams) -> bool:
     """True when all linearised closed-loop poles lie strictly inside the unit circle.
 
-    Controllers without a linearisation are not screened (always True).
+    Laws without a linearisation (SMC with a pure sign switching term) are not screened (always True).
     """
-    if fw.controller not in _CONTROLLER_TF:
-        return True
     return all(np.all(np.abs(p) < MAX_POLE_RADIUS) for p in closed_loop_poles(fw, gains, plant_params))

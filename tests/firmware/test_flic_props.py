@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from firmware import arith, flic, isr
 from firmware import qformats as Q
 from firmware.kernel import kernel
+from firmware.pid import DEFAULT_FC_HZ, filter_coefficients
 
 ARITHS = [arith.IQ, arith.F32]
 STEPS = {A.name: kernel(flic.make_flic_step(A)) for A in ARITHS}
@@ -168,13 +169,17 @@ def test_fixed_within_bound_of_float(gains, seq) -> None:
     # (+-2048 rad/s; beyond it the IQ filter state saturates where float32 does not, as for the PID)
     assume(np.all(np.abs(fo) < Q.V_LIMIT - 0.5) and np.all(np.abs(io) < Q.V_LIMIT - 0.5))
     assume(np.all(np.abs(fs[:, [flic.X_D, flic.NPJ + flic.X_D]]) < 2000.0))
+    # ... and so is each new-sample term b (e_k - e_{k-1}) of the filter (|de| <= ~8 rad in one period)
+    _, b = filter_coefficients(DEFAULT_FC_HZ)
+    e = np.array([(r1 - m1, r2 - m2) for r1, r2, m1, m2 in seq])
+    assume(np.all(np.abs(b * np.diff(e, axis=0)) < 2000.0))
     # surface bound + input quantisation (angles Q24 vs float32, slope <= 40 V per unit x) + filter rounding
     fkp = max(gains[0], gains[3])
     assert np.max(np.abs(fo - io)) <= flic.SURFACE_BOUND_V + 40 * fkp * 2e-6 + 1e-3 * len(seq)
 
 
 def test_bad_gain_raises_naming_the_gain() -> None:
-    with pytest.raises(ValueError, match=r"gain fkd2 = 101.0 is outside the allowed range \[0.0, 100.0\]"):
-        flic.encode_gains(np.array([1, 1, 1, 1, 101.0, 1]), arith.IQ)
+    with pytest.raises(ValueError, match=r"gain fkd2 = 21.0 is outside the allowed range \[0.0, 20.0\]"):
+        flic.encode_gains(np.array([1, 1, 1, 1, 21.0, 1]), arith.IQ)
     with pytest.raises(ValueError, match="shape"):
         flic.encode_gains(np.ones(4), arith.F32)
