@@ -36,6 +36,9 @@ from plant.robot import PlantParams
 #: Elbow angles at which joint 1's inertia is frozen.
 ELBOW_POSES = (0.0, math.pi / 2, math.pi)
 
+#: ``ki dt`` below one LSB of its Q24 coefficient encodes to 0 in the fixed-point firmware: no integrator.
+INTEGRATOR_LSB = 2.0**-24
+
 #: A pole counts as unstable from this radius on (a hair inside 1 to reject marginal integrators).
 MAX_POLE_RADIUS = 1.0 - 1e-9
 
@@ -82,7 +85,7 @@ def _pid_like_tf(kp: float, ki: float, kd: float, fc_hz: float, dt: float) -> tu
 
     a, b = pid.filter_coefficients(fc_hz, dt)
     zm1, zma = np.array([1.0, -1.0]), np.array([1.0, -a])
-    if ki == 0.0:  # no integrator: its pole at z = 1 would be a cancelled, never-excited mode
+    if ki * dt < INTEGRATOR_LSB:  # no integrator: its pole at z = 1 would be a cancelled, never-excited mode
         return np.polyadd(kp * zma, kd * b * zm1), zma
     num = kp * np.polymul(zm1, zma) + np.concatenate([[0.0], ki * dt * zma]) + kd * b * np.polymul(zm1, zm1)
     return num, np.polymul(zm1, zma)

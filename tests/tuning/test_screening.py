@@ -21,7 +21,9 @@ def test_polynomial_poles_equal_python_control_feedback(g) -> None:
     poles = screening.closed_loop_poles(fw, np.array([kp, ki, kd, kp, ki, kd]), PP)[0]
     a, b = pid.filter_coefficients(50.0)
     z = control.TransferFunction.z
-    ctl = kp + ki * 1e-3 / (z - 1) + kd * b * (z - 1) / (z - a) if ki > 0 else kp + kd * b * (z - 1) / (z - a)
+    ctl = kp + kd * b * (z - 1) / (z - a)
+    if ki * 1e-3 >= screening.INTEGRATOR_LSB:
+        ctl = ctl + ki * 1e-3 / (z - 1)
     num, den = screening.joint_plant(PP, 0, 0.0)
     ref = control.poles(control.feedback(ctl * control.tf(num, den, 1e-3), 1))
     # python-control cancels the filter pole when kd = 0; the spectral radius decides stability
