@@ -287,8 +287,9 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     dt = plant_params.dt
     n = _n_ticks(seconds, dt)
     iface, chan = resolve(interface, channel)
+    # Lockstep across processes: wait long for the peer's frame (an emulated VM is ~100x slower).
     timeout = _rx_timeout(iface, mode, rx_timeout_s, dt) if rx_timeout_s is not None or mode == "realtime" \
-        else 1.0
+        else 10.0
     ss_bus, ss_sensor = np.random.SeedSequence(seed).spawn(2)
     now = [0.0]
     raw = open_bus(iface, chan, bitrate)

@@ -24,9 +24,9 @@ from collections.abc import Callable
 
 import can
 import numpy as np
+
 from firmware.isr import request_fault_clear, status
 from firmware.registry import Firmware
-
 from hil.faults import SensorFaults
 from hil.protocol import (
     CLEAR_FAULT_ID,
@@ -117,6 +117,10 @@ class FirmwareNode:
         self.record_dbg = np.zeros((n_record, 8), np.float32)
         self.record_pwm = np.zeros((n_record, 4), np.int64)
         self.ticks = 0
+        # Compile the ISR for these argument types now, on scratch state: a first-call JIT inside the
+        # loop would stall it for seconds (minutes in an emulated VM) and the peer would time out.
+        self.isr(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, 0, 0, True, np.zeros(4, np.int64),
+                 np.zeros(8, np.float32))
 
     def _on_other(self, fid: int, values: dict) -> None:
         if fid == CLEAR_FAULT_ID:
@@ -245,6 +249,8 @@ class PlantNode:
         self.record_counts = np.zeros((n_record, 2), np.int64)
         self.record_enable = np.zeros(n_record, np.bool_)
         self._k = 0
+        # Compile plant_step for these argument types now, on scratch state (see FirmwareNode).
+        plant_step(self.state.copy(), self.pcoef, 0.0, 0, 0.0, 0, False, np.zeros(2, np.int64))
 
     def _on_other(self, fid: int, values: dict) -> None:
         if fid == STATUS_ID:

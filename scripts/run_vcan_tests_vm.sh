@@ -12,7 +12,7 @@
 # VCAN_VM_MEM (default 2G), VCAN_TESTS (default tests/hil/test_can_vcan.py).
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
-PY="$(command -v "${PYTHON:-python3}")"
+PY="$("${PYTHON:-python3}" -c "import sys; print(sys.executable)")"  # the real binary, not a shim
 TESTS="${VCAN_TESTS:-tests/hil/test_can_vcan.py}"
 OUT="$ROOT/.vcan-results"
 rm -rf "$OUT"
