@@ -32,6 +32,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from tuning.optimizer import (
+    STOP_MAX_ITER,
     Bounds,
     CostFunction,
     MapFunction,
@@ -41,7 +42,8 @@ from tuning.optimizer import (
     _Tracker,
     as_bounds,
     check_int,
-    make_rng,
+    check_real,
+    start_run,
 )
 
 __all__ = ["de"]
@@ -75,9 +77,7 @@ class _Run:
     def batch(self, X: np.ndarray, costs: np.ndarray) -> None:
         self.n_evaluations += X.shape[0]
         if self.tracker.iteration == 0:  # the initial population: scipy's callback does not see it
-            i = int(np.argmin(costs))
-            self.tracker.offer(X[i], costs[i])
-            self.stop = self.tracker.record(costs, self.n_evaluations)
+            self.stop = self.tracker.step(X, costs, self.n_evaluations)
             if self.stop is not None:
                 raise _Stop
 
@@ -151,10 +151,8 @@ def de(
     b = as_bounds(bounds)
     dim = b.dim
     n = check_int("population", population, 5)
-    if not (math.isfinite(F) and 0.0 <= F <= 2.0):
-        raise ValueError(f"F: expected 0 <= F <= 2, got {F}")
-    if not (math.isfinite(CR) and 0.0 <= CR <= 1.0):
-        raise ValueError(f"CR: expected 0 <= CR <= 1, got {CR}")
+    check_real("F", F, 0, 2)
+    check_real("CR", CR, 0, 1)
     if workers is not None and (executor is not None or map is not None):
         raise ValueError("workers: give either workers (scipy's path) or executor/map (ours), not both")
     if workers is not None and not callable(workers):
@@ -166,19 +164,11 @@ def de(
             raise ValueError(
                 f"workers: expected an integer >= 1, -1 (all CPUs) or a map-like callable, got {workers!r}"
             )
-    init = None
-    if init_positions is not None:
-        init = b.check_points(init_positions, "init_positions")
-        if init.shape[0] > n:
-            raise ValueError(
-                f"init_positions: {init.shape[0]} rows for a population of {n}; at most population"
-            )
-    tracker = _Tracker(dim, max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback)
+    tracker, rng, X0 = start_run(
+        b, n, "population", init_positions, seed,
+        max_iter=max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback,
+    )  # fmt: skip
     run = _Run(tracker)
-    rng = make_rng(seed)
-    X0 = rng.uniform(b.lo, b.hi, size=(n, dim))
-    if init is not None:
-        X0[: init.shape[0]] = init
 
     common = dict(
         bounds=list(zip(b.lo.tolist(), b.hi.tolist(), strict=True)),
@@ -224,14 +214,5 @@ def de(
         population=n, max_iter=max_iter, F=float(F), CR=float(CR), strategy=strategy, target=target,
         stall_iter=stall_iter, tol=tol, vectorized=workers is None,
     )  # fmt: skip
-    return OptimizeResult(
-        best_x=tracker.best_x,
-        best_cost=tracker.best_cost,
-        n_evaluations=run.n_evaluations,
-        n_iterations=tracker.iteration,
-        history=tracker.history(dim),
-        stop_reason=run.stop if run.stop is not None else "max_iter",
-        method="de",
-        seed=seed,
-        options=options,
-    )
+    stop = run.stop if run.stop is not None else STOP_MAX_ITER
+    return tracker.result("de", seed, run.n_evaluations, stop, options)

@@ -29,10 +29,10 @@ from tuning.optimizer import (
     OptimizeResult,
     PopulationEvaluator,
     ProgressCallback,
-    _Tracker,
     as_bounds,
     check_int,
-    make_rng,
+    check_real,
+    start_run,
 )
 
 __all__ = ["ga", "sus", "rank_fitness"]
@@ -114,38 +114,22 @@ def ga(
     n_elite = max(1, math.ceil(0.05 * n)) if elite_count is None else check_int("elite_count", elite_count, 0)
     if n_elite >= n:
         raise ValueError(f"elite_count: expected 0 <= elite_count < population = {n}, got {n_elite}")
-    for name, v, lo_ok, hi_ok in (
-        ("crossover_fraction", crossover_fraction, 0.0, 1.0),
-        ("mutation_shrink", mutation_shrink, 0.0, 1.0),
-    ):
-        if not (math.isfinite(v) and lo_ok <= v <= hi_ok):
-            raise ValueError(f"{name}: expected {lo_ok} <= {name} <= {hi_ok}, got {v}")
-    if not (math.isfinite(ratio) and 0.0 < ratio <= 1.0):
-        raise ValueError(f"ratio: expected 0 < ratio <= 1, got {ratio}")
-    if not (math.isfinite(mutation_scale) and mutation_scale > 0.0):
-        raise ValueError(f"mutation_scale: expected a finite value > 0, got {mutation_scale}")
-    init = None
-    if init_positions is not None:
-        init = b.check_points(init_positions, "init_positions")
-        if init.shape[0] > n:
-            raise ValueError(
-                f"init_positions: {init.shape[0]} rows for a population of {n}; at most population"
-            )
-    tracker = _Tracker(dim, max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback)
+    check_real("crossover_fraction", crossover_fraction, 0.0, 1.0)
+    check_real("mutation_shrink", mutation_shrink, 0.0, 1.0)
+    check_real("ratio", ratio, 0, 1, lo_open=True)
+    check_real("mutation_scale", mutation_scale, 0, lo_open=True)
+    tracker, rng, X = start_run(
+        b, n, "population", init_positions, seed,
+        max_iter=max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback,
+    )  # fmt: skip
     evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
-    rng = make_rng(seed)
     lo, hi, width = b.lo, b.hi, b.width
     n_children = n - n_elite
     n_cross = int(round(crossover_fraction * n_children))
     n_mut = n_children - n_cross
 
-    X = rng.uniform(lo, hi, size=(n, dim))
-    if init is not None:
-        X[: init.shape[0]] = init
     costs = evaluate(X)
-    i = int(np.argmin(costs))
-    tracker.offer(X[i], costs[i])
-    stop = tracker.record(costs, evaluate.n_evaluations)
+    stop = tracker.step(X, costs, evaluate.n_evaluations)
     while stop is None:
         k = tracker.iteration + 1
         order = np.argsort(costs, kind="stable")
@@ -163,23 +147,11 @@ def ga(
         child_costs = evaluate(children)
         X = np.concatenate([X[elites], children], axis=0)
         costs = np.concatenate([costs[elites], child_costs])
-        i = int(np.argmin(costs))
-        tracker.offer(X[i], costs[i])
-        stop = tracker.record(costs, evaluate.n_evaluations)
+        stop = tracker.step(X, costs, evaluate.n_evaluations)
 
     options = dict(
         population=n, max_iter=max_iter, elite_count=n_elite, crossover_fraction=crossover_fraction,
         ratio=ratio, mutation_scale=mutation_scale, mutation_shrink=mutation_shrink, target=target,
         stall_iter=stall_iter, tol=tol,
     )  # fmt: skip
-    return OptimizeResult(
-        best_x=tracker.best_x,
-        best_cost=tracker.best_cost,
-        n_evaluations=evaluate.n_evaluations,
-        n_iterations=tracker.iteration,
-        history=tracker.history(dim),
-        stop_reason=stop,
-        method="ga",
-        seed=seed,
-        options=options,
-    )
+    return tracker.result("ga", seed, evaluate.n_evaluations, stop, options)

@@ -336,10 +336,10 @@ class _Tracker:
             check_int("stall_iter", stall_iter, 1)
         if target is not None and math.isnan(float(target)):
             raise ValueError("target: must be a number or None, got nan")
-        if not (math.isfinite(tol) and tol >= 0.0):
-            raise ValueError(f"tol: expected a finite value >= 0, got {tol}")
+        check_real("tol", tol, 0)
         if callback is not None and not callable(callback):
             raise ValueError(f"callback: expected a callable, got {type(callback).__name__}")
+        self.dim = int(dim)
         self.max_iter = int(max_iter)
         self.target = None if target is None else float(target)
         self.stall_iter = stall_iter
@@ -356,6 +356,22 @@ class _Tracker:
     @property
     def iteration(self) -> int:
         return len(self._best_cost)
+
+    def step(
+        self,
+        points: np.ndarray,
+        costs: np.ndarray,
+        n_evaluations: int,
+        population_costs: np.ndarray | None = None,
+    ) -> str | None:
+        """Offer the lowest-cost row of ``points`` and close the iteration; return a stop reason or None.
+
+        ``population_costs`` (default ``costs``) are the current population's costs the history records,
+        when the offered points are not that population (the PSO offers its personal bests).
+        """
+        i = int(np.argmin(costs))
+        self.offer(points[i], costs[i])
+        return self.record(costs if population_costs is None else population_costs, n_evaluations)
 
     def offer(self, x: np.ndarray, c: float) -> None:
         """Propose a candidate best point (kept if strictly better)."""
@@ -399,12 +415,56 @@ class _Tracker:
             best_x=np.array(self._best_x, dtype=np.float64).reshape(-1, dim),
         )
 
+    def result(
+        self, method: str, seed: int | None, n_evaluations: int, stop: str, options: dict[str, Any]
+    ) -> OptimizeResult:
+        """The run's :class:`OptimizeResult` from what was tracked."""
+        return OptimizeResult(
+            best_x=self.best_x,
+            best_cost=self.best_cost,
+            n_evaluations=n_evaluations,
+            n_iterations=self.iteration,
+            history=self.history(self.dim),
+            stop_reason=stop,
+            method=method,
+            seed=seed,
+            options=options,
+        )
+
 
 def check_int(name: str, value: Any, minimum: int) -> int:
     """Validate an integer option ``>= minimum`` (bools rejected)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def check_real(
+    name: str,
+    value: Any,
+    lo: float,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    or_none: bool = False,
+) -> Any:
+    """Validate a finite real option in ``[lo, hi]``; return it unchanged.
+
+    An end is excluded when ``lo_open`` / ``hi_open``; ``hi=None`` means no upper bound; ``or_none`` also
+    accepts None. ``lo`` and ``hi`` appear in the message as given (pass 0 or 0.0 as it should read).
+    """
+    if value is None and or_none:
+        return None
+    above = lo < value if lo_open else lo <= value
+    below = hi is None or (value < hi if hi_open else value <= hi)
+    if not (math.isfinite(value) and above and below):
+        if hi is None:
+            allowed = f"a finite value {'>' if lo_open else '>='} {lo}"
+        else:
+            allowed = f"{lo} {'<' if lo_open else '<='} {name} {'<' if hi_open else '<='} {hi}"
+        raise ValueError(f"{name}: expected {allowed}{' or None' if or_none else ''}, got {value}")
+    return value
 
 
 def check_choice(name: str, value: Any, allowed: Sequence[str]) -> str:
@@ -424,6 +484,64 @@ def make_rng(seed: int | None) -> np.random.Generator:
     if seed is not None:
         check_int("seed", seed, 0)
     return np.random.default_rng(seed)
+
+
+# How the size option reads in the init_positions message.
+_SIZE_WORDS = {"n_particles": "{n} particles", "population": "a population of {n}"}
+
+
+def start_run(
+    bounds: Bounds,
+    n: int,
+    size_name: str,
+    init_positions: np.ndarray | None,
+    seed: int | None,
+    *,
+    max_iter: int,
+    target: float | None,
+    stall_iter: int | None,
+    tol: float,
+    callback: ProgressCallback | None,
+) -> tuple[_Tracker, np.random.Generator, np.ndarray]:
+    """Set-up shared by the optimisers: validate the common options, draw the initial population.
+
+    Parameters
+    ----------
+    bounds : Bounds
+        Search box.
+    n : int
+        Population size (already validated).
+    size_name : {"n_particles", "population"}
+        Name of the size option, for the ``init_positions`` message.
+    init_positions : array_like, shape (m, dim), optional
+        The first m <= n rows of the initial population; must lie in the bounds.
+    seed : int, optional
+        Seed of the run's generator.
+    max_iter, target, stall_iter, tol, callback
+        Stop conditions and progress callback, see :func:`tuning.pso.pso`.
+
+    Returns
+    -------
+    tracker : _Tracker
+        Best-so-far and history bookkeeping.
+    rng : numpy.random.Generator
+        The run's generator, after the initial population was drawn from it.
+    X0 : ndarray, shape (n, dim)
+        Uniform in the box, its first rows replaced by ``init_positions``. The uniform draw is made even
+        when every row is replaced, so the random stream does not depend on ``init_positions``.
+    """
+    init = None
+    if init_positions is not None:
+        init = bounds.check_points(init_positions, "init_positions")
+        if init.shape[0] > n:
+            size = _SIZE_WORDS[size_name].format(n=n)
+            raise ValueError(f"init_positions: {init.shape[0]} rows for {size}; at most {size_name}")
+    tracker = _Tracker(bounds.dim, max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback)
+    rng = make_rng(seed)
+    X0 = rng.uniform(bounds.lo, bounds.hi, size=(n, bounds.dim))
+    if init is not None:
+        X0[: init.shape[0]] = init
+    return tracker, rng, X0
 
 
 def _registry() -> dict[str, Callable[..., OptimizeResult]]:

@@ -40,11 +40,11 @@ from tuning.optimizer import (
     OptimizeResult,
     PopulationEvaluator,
     ProgressCallback,
-    _Tracker,
     as_bounds,
     check_choice,
     check_int,
-    make_rng,
+    check_real,
+    start_run,
 )
 
 __all__ = ["pso", "coefficients", "SCHEDULES", "TOPOLOGIES", "BOUNDARIES", "reflect", "clip"]
@@ -120,11 +120,7 @@ def coefficients(
 
 
 def _coef(name: str, value: float | None, default: float) -> float:
-    if value is None:
-        return default
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f"{name}: expected a finite value >= 0, got {value}")
-    return float(value)
+    return default if value is None else float(check_real(name, value, 0))
 
 
 def reflect(X: np.ndarray, V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -242,34 +238,26 @@ def pso(
         raise ValueError(
             f"ring_k: {ring_k} neighbours per side need at least {2 * ring_k + 1} particles, got {n}"
         )
-    if vmax_frac is not None and not (math.isfinite(vmax_frac) and 0.0 < vmax_frac <= 1.0):
-        raise ValueError(f"vmax_frac: expected 0 < vmax_frac <= 1 or None, got {vmax_frac}")
+    check_real("vmax_frac", vmax_frac, 0, 1, lo_open=True, or_none=True)
     coef_kw = dict(w=w, c1=c1, c2=c2, w_max=w_max, w_min=w_min)
     coefficients(schedule, 1, max_iter, **coef_kw)  # validate the schedule options up front
-    init = None
-    if init_positions is not None:
-        init = b.check_points(init_positions, "init_positions")
-        if init.shape[0] > n:
-            raise ValueError(f"init_positions: {init.shape[0]} rows for {n} particles; at most n_particles")
-    tracker = _Tracker(dim, max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback)
+    tracker, rng, X = start_run(
+        b, n, "n_particles", init_positions, seed,
+        max_iter=max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback,
+    )  # fmt: skip
     evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
-    rng = make_rng(seed)
     lo, hi = b.lo, b.hi
     vmax = None if vmax_frac is None else vmax_frac * b.width
     enforce = _BOUNDARY[boundary]
 
-    # Draw everything in a fixed order so the stream does not depend on init_positions.
-    X = rng.uniform(lo, hi, size=(n, dim))
-    if init is not None:
-        X[: init.shape[0]] = init
+    # The velocities are drawn after the positions in every run, so the stream does not depend on
+    # init_positions.
     V = rng.uniform(lo - X, hi - X)
     if vmax is not None:
         np.clip(V, -vmax, vmax, out=V)
     costs = evaluate(X)
     P, Pc = X.copy(), costs.copy()
-    i = int(np.argmin(Pc))
-    tracker.offer(P[i], Pc[i])
-    stop = tracker.record(costs, evaluate.n_evaluations)
+    stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
     while stop is None:
         wk, c1k, c2k = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
         L = _neighbourhood_best(P, Pc, topology, ring_k)
@@ -284,23 +272,11 @@ def pso(
         better = costs < Pc
         P[better] = X[better]
         Pc[better] = costs[better]
-        i = int(np.argmin(Pc))
-        tracker.offer(P[i], Pc[i])
-        stop = tracker.record(costs, evaluate.n_evaluations)
+        stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
 
     options = dict(
         n_particles=n, max_iter=max_iter, schedule=schedule, topology=topology, ring_k=ring_k,
         vmax_frac=vmax_frac, boundary=boundary, target=target, stall_iter=stall_iter, tol=tol,
         **{k: v for k, v in coef_kw.items() if v is not None},
     )  # fmt: skip
-    return OptimizeResult(
-        best_x=tracker.best_x,
-        best_cost=tracker.best_cost,
-        n_evaluations=evaluate.n_evaluations,
-        n_iterations=tracker.iteration,
-        history=tracker.history(dim),
-        stop_reason=stop,
-        method="pso",
-        seed=seed,
-        options=options,
-    )
+    return tracker.result("pso", seed, evaluate.n_evaluations, stop, options)
