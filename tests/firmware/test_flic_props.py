@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
+from fwhelpers import make_ref, run_law
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from firmware import arith, flic, isr
+from firmware import arith, flic
 from firmware import qformats as Q
 from firmware.kernel import kernel
 from firmware.pid import DEFAULT_FC_HZ, filter_coefficients
@@ -114,16 +115,7 @@ SEQ = st.lists(st.tuples(ANG, ANG, ANG, ANG), min_size=1, max_size=25)
 
 def run(A, seq, gains=None, g=None, cs=None):
     g = flic.encode_gains(np.array(gains), A) if g is None else g
-    cs = np.zeros(flic.N_STATE, A.dtype) if cs is None else cs
-    outs, states = [], []
-    for r1, r2, m1, m2 in seq:
-        ref = np.zeros(isr.N_REF, A.dtype)
-        ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode([r1, r2], Q.Q_ANGLE)
-        out = np.zeros(2, A.dtype)
-        STEPS[A.name](cs, g, ref, A.encode([m1, m2], Q.Q_ANGLE), out)
-        outs.append(A.decode(out, Q.Q_VOLT))
-        states.append(cs.copy())
-    return np.array(outs), np.array(states), cs
+    return run_law(STEPS[A.name], flic.N_STATE, A, g, seq, lambda A, r: make_ref(A, r[0:2]), cs)
 
 
 @pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])

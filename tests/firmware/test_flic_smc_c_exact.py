@@ -3,19 +3,15 @@ under UBSan: surfaces, controller steps on hypothesis inputs with extremes, the 
 input trace; and compiled vs interpreted (NUMBA_DISABLE_JIT=1) Python."""
 
 import ctypes
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fwhelpers import make_ref, make_trace, run_c_trace, run_jit_and_interpreted, run_python_trace
 from hypothesis import given
 from hypothesis import strategies as st
-from test_fw_c_exact import make_trace, run_python_trace
 
-from firmware import arith, cbuild, flic, isr, make_firmware, model, smc
+from firmware import arith, flic, make_firmware, smc
 from firmware import qformats as Q
 from firmware.cbuild import ptr
 from firmware.kernel import kernel
@@ -74,11 +70,7 @@ def test_controller_steps_bit_exact(clib, c, A, data) -> None:
     cs_c = cs_py.copy()
     run_c = getattr(lib, f"{c}_run_{'iq' if A.fixed else 'f32'}")
     for v in seq:
-        ref = np.zeros(isr.N_REF, A.dtype)
-        ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode(v[0:2], Q.Q_ANGLE)
-        ref[isr.REF_QD1:isr.REF_QD2 + 1] = A.encode(v[4:6], Q.Q_RATE)
-        ref[isr.REF_QDD1:isr.REF_QDD2 + 1] = A.encode(v[6:8], Q.Q_ACC)
-        ref[isr.REF_TAU1:isr.REF_TAU2 + 1] = A.encode(v[8:10], Q.Q_TORQUE)
+        ref = make_ref(A, v[0:2], v[4:6], v[6:8], v[8:10])
         qm = A.encode(v[2:4], Q.Q_ANGLE)
         out_py, out_c = np.zeros(2, A.dtype), np.zeros(2, A.dtype)
         STEPS[(c, A.name)](cs_py, g, ref, qm, out_py)
@@ -88,23 +80,6 @@ def test_controller_steps_bit_exact(clib, c, A, data) -> None:
         assert np.all(np.abs(A.decode(out_py, Q.Q_VOLT)) <= Q.V_LIMIT)
 
 
-def _run_c_trace(lib, fw, ctrl, gains, c1, c2, rx, clear_at=(10100, 20100)):
-    s, cs = fw.new_state()
-    n = len(c1)
-    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
-    sfx = "iq" if fw.arith == "fixed" else "f32"
-    run = getattr(lib, f"isr_run_trace_{sfx}")
-    step = cbuild.fn_ptr(lib, f"{ctrl}_run_{sfx}")
-    bounds = [0, *clear_at, n]
-    c1, c2, rx = (np.ascontiguousarray(a) for a in (c1, c2, rx))
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        if a in clear_at:
-            isr.request_fault_clear(s)
-        run(ptr(s), ptr(cs), fw.n_ctrl, ptr(gains), b - a, ptr(c1[a:]), ptr(c2[a:]), ptr(rx[a:]),
-            ptr(pwm_all[a:]), ptr(dbg_all[a:]), step, ptr(model.MODEL))
-    return s, cs, pwm_all, dbg_all
-
-
 @pytest.mark.parametrize("ctrl", ["flic", "smc"])
 @pytest.mark.parametrize("arith_name", ["fixed", "float"])
 def test_isr_bit_exact_on_28s_trace(clib, ctrl, arith_name) -> None:
@@ -112,7 +87,7 @@ def test_isr_bit_exact_on_28s_trace(clib, ctrl, arith_name) -> None:
     g = fw.encode_gains(fw.default_gains)
     c1, c2, rx = make_trace()
     py = run_python_trace(fw, g, c1, c2, rx)
-    c = _run_c_trace(_declare(clib), fw, ctrl, g, c1, c2, rx)
+    c = run_c_trace(_declare(clib), fw, ctrl, g, c1, c2, rx)
     for a, b in zip(py, c, strict=True):
         assert a.tobytes() == b.tobytes()
     assert np.any(py[2][:, 0] > 0) and np.any(py[2][:, 2] > 0)  # the trace drives the PWM
@@ -140,11 +115,5 @@ json.dump(out, sys.stdout)
 
 
 def test_compiled_and_interpreted_identical() -> None:
-    runs = []
-    for jit_off in ("0", "1"):
-        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
-        proc = subprocess.run([sys.executable, "-c", _SCRIPT], cwd=ROOT, env=env, capture_output=True,
-                              text=True, timeout=900)
-        assert proc.returncode == 0, proc.stderr
-        runs.append(json.loads(proc.stdout))
+    runs = run_jit_and_interpreted(_SCRIPT, timeout=900)
     assert runs[0] == runs[1] and len(runs[0]) == 4

@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from fwhelpers import make_ref, make_trace, run_c_trace, run_python_trace
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -90,10 +91,7 @@ def test_epwm_bit_exact(clib, v, vf) -> None:
 
 def _pid_inputs(A, draw_vals):
     ref, qm, ff = draw_vals
-    r = np.zeros(isr.N_REF, A.dtype)
-    r[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode(ref, qformats.Q_ANGLE)
-    r[isr.REF_FF1:isr.REF_FF2 + 1] = A.encode(ff, qformats.Q_VOLT)
-    return r, A.encode(qm, qformats.Q_ANGLE)
+    return make_ref(A, ref, ff=ff), A.encode(qm, qformats.Q_ANGLE)
 
 
 _PID_STEPS = {A.name: kernel(pid.make_pid_step(A)) for A in (arith.IQ, arith.F32)}
@@ -123,56 +121,13 @@ def test_pid_step_bit_exact(clib, A, gains, fc, seq) -> None:
 
 
 
-def make_trace(seed: int = 2024, n: int = trajectory.N_TICKS):
-    """Deterministic 28 s eQEP input trace: random-walk motor counts following the reference, 1 % dropped
-    samples, a 30-period outage at 10 s (watchdog fault) and a range excursion at 20 s."""
-    rng = np.random.default_rng(seed)
-    ref = np.array([trajectory.reference(model.MODEL, k)[:2] for k in range(n)], dtype=np.float64)
-    counts = np.round(ref / np.array(peripherals.RAD_PER_COUNT)) + np.cumsum(rng.integers(-3, 4, (n, 2)), 0)
-    counts = counts.astype(np.int64)
-    counts[20000:20005, 1] = 10**7  # beyond the angle limit
-    rx = rng.random(n) > 0.01
-    rx[10000:10030] = False
-    return counts[:, 0] % 2**32, counts[:, 1] % 2**32, rx.astype(np.int32)
-
-
-def run_python_trace(fw, gains, c1, c2, rx, clear_at=(10100, 20100)):
-    s, cs = fw.new_state()
-    pwm, dbg = fw.new_outputs()
-    n = len(c1)
-    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
-    for k in range(n):
-        if k in clear_at:
-            isr.request_fault_clear(s)
-        fw.isr(s, cs, gains, np.int64(c1[k]), np.int64(c2[k]), bool(rx[k]), pwm, dbg)
-        pwm_all[k], dbg_all[k] = pwm, dbg
-    return s, cs, pwm_all, dbg_all
-
-
-def run_c_trace(lib, fw, gains, c1, c2, rx, clear_at=(10100, 20100)):
-    s, cs = fw.new_state()
-    n = len(c1)
-    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
-    sfx = "iq" if fw.arith == "fixed" else "f32"
-    run = getattr(lib, f"isr_run_trace_{sfx}")
-    step = cbuild.fn_ptr(lib, f"pid_run_{sfx}")
-    bounds = [0, *clear_at, n]
-    c1, c2, rx = (np.ascontiguousarray(a) for a in (c1, c2, rx))
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        if a in clear_at:
-            isr.request_fault_clear(s)
-        run(ptr(s), ptr(cs), fw.n_ctrl, ptr(gains), b - a, ptr(c1[a:]), ptr(c2[a:]), ptr(rx[a:]),
-            ptr(pwm_all[a:]), ptr(dbg_all[a:]), step, ptr(model.MODEL))
-    return s, cs, pwm_all, dbg_all
-
-
 @pytest.mark.parametrize("arith_name", ["fixed", "float"])
 def test_isr_bit_exact_on_28s_trace(clib, arith_name) -> None:
     fw = make_firmware("pid", arith_name)
     g = fw.encode_gains(fw.default_gains)
     c1, c2, rx = make_trace()
     py = run_python_trace(fw, g, c1, c2, rx)
-    c = run_c_trace(clib, fw, g, c1, c2, rx)
+    c = run_c_trace(clib, fw, "pid", g, c1, c2, rx)
     for a, b in zip(py, c, strict=True):
         assert a.tobytes() == b.tobytes()
     faults = py[3][:, 6]

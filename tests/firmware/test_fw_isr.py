@@ -1,17 +1,10 @@
 """The ISR: watchdog, range and non-finite faults, latched safe state, clear, status; jit == interpreted."""
 
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from fwhelpers import run_jit_and_interpreted
 
 from firmware import isr, make_firmware
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run(fw, s, cs, g, n, c1=0, c2=0, rx=True):
@@ -93,11 +86,5 @@ json.dump(out, sys.stdout)
 
 
 def test_compiled_and_interpreted_isr_bit_identical() -> None:
-    res = []
-    for jit_off in ("0", "1"):
-        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
-        proc = subprocess.run([sys.executable, "-c", _SCRIPT], cwd=ROOT, env=env, capture_output=True,
-                              text=True, timeout=600)
-        assert proc.returncode == 0, proc.stderr
-        res.append(json.loads(proc.stdout))
+    res = run_jit_and_interpreted(_SCRIPT, timeout=600)
     assert res[0] == res[1]

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
+from fwhelpers import make_ref, run_law
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from firmware import arith, isr, pid
+from firmware import arith, pid
 from firmware import qformats as Q
 from firmware.kernel import kernel
 
@@ -20,17 +21,7 @@ VLSB = 2.0**-Q.Q_VOLT
 
 def run(A, gains, seq, fc=50.0, cs=None, g=None):
     g = pid.encode_gains(np.array(gains), A, fc_hz=fc) if g is None else g
-    cs = np.zeros(pid.N_STATE, A.dtype) if cs is None else cs
-    outs, states = [], []
-    for r1, r2, m1, m2, f1, f2 in seq:
-        ref = np.zeros(isr.N_REF, A.dtype)
-        ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode([r1, r2], Q.Q_ANGLE)
-        ref[isr.REF_FF1:isr.REF_FF2 + 1] = A.encode([f1, f2], Q.Q_VOLT)
-        out = np.zeros(2, A.dtype)
-        STEPS[A.name](cs, g, ref, A.encode([m1, m2], Q.Q_ANGLE), out)
-        outs.append(A.decode(out, Q.Q_VOLT))
-        states.append(cs.copy())
-    return np.array(outs), np.array(states), cs
+    return run_law(STEPS[A.name], pid.N_STATE, A, g, seq, lambda A, r: make_ref(A, r[0:2], ff=r[4:6]), cs)
 
 
 @pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])

@@ -3,10 +3,11 @@ reset, fixed-vs-float bound, gain validation."""
 
 import numpy as np
 import pytest
+from fwhelpers import make_ref, run_law
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from firmware import arith, isr, model, smc
+from firmware import arith, model, smc
 from firmware import qformats as Q
 from firmware.kernel import kernel
 
@@ -23,25 +24,13 @@ STEP_IN = st.tuples(ANG, ANG, ANG, ANG, RATE, RATE, st.floats(-10, 10), st.float
 SEQ = st.lists(STEP_IN, min_size=1, max_size=25)
 
 
-def make_ref(A, r):
-    ref = np.zeros(isr.N_REF, A.dtype)
-    ref[isr.REF_Q1:isr.REF_Q2 + 1] = A.encode(r[0:2], Q.Q_ANGLE)
-    ref[isr.REF_QD1:isr.REF_QD2 + 1] = A.encode(r[4:6], Q.Q_RATE)
-    ref[isr.REF_QDD1:isr.REF_QDD2 + 1] = A.encode(r[6:8], Q.Q_ACC)
-    ref[isr.REF_TAU1:isr.REF_TAU2 + 1] = A.encode(r[8:10], Q.Q_TORQUE)
-    return ref
+def smc_ref(A, r):
+    return make_ref(A, r[0:2], r[4:6], r[6:8], r[8:10])
 
 
 def run(A, seq, gains=None, phi=smc.DEFAULT_PHI, g=None, cs=None):
     g = smc.encode_gains(np.array(gains), A, phi=phi) if g is None else g
-    cs = np.zeros(smc.N_STATE, A.dtype) if cs is None else cs
-    outs, states = [], []
-    for r in seq:
-        out = np.zeros(2, A.dtype)
-        STEPS[A.name](cs, g, make_ref(A, r), A.encode(r[2:4], Q.Q_ANGLE), out)
-        outs.append(A.decode(out, Q.Q_VOLT))
-        states.append(cs.copy())
-    return np.array(outs), np.array(states), cs
+    return run_law(STEPS[A.name], smc.N_STATE, A, g, seq, smc_ref, cs)
 
 
 def sig_uc(A, states):
@@ -114,7 +103,7 @@ def _motor_loop(A, gains, phi, e0, n=1500):
     th, om = -e0 * nn, 0.0  # motor angle and rate; reference at rest at 0
     sig = []
     for _ in range(n):
-        ref = make_ref(A, (0.0, 0.0, 0, 0, 0, 0, 0, 0, tau, 0))
+        ref = smc_ref(A, (0.0, 0.0, 0, 0, 0, 0, 0, 0, tau, 0))
         out = np.zeros(2, A.dtype)
         STEPS[A.name](cs, g, ref, A.encode([th / nn, 0.0], Q.Q_ANGLE), out)
         v = float(A.decode(out, Q.Q_VOLT)[0])
