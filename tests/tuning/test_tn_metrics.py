@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -79,6 +79,9 @@ def test_zero_error_gives_zero_metrics(q):
 
 @given(q=traces(10), a=traces(10), k=st.floats(0.01, 100.0))
 def test_metrics_scale_with_the_error(q, a, k):
+    # squares of errors below ~1e-150 rad underflow to subnormals and lose their relative precision
+    e = np.abs(a - q)
+    assume(np.all((e == 0) | (e > 1e-100)))
     base = m.compute_metrics(np.zeros_like(q), a - q, 1e-3)
     scaled = m.compute_metrics(np.zeros_like(q), k * (a - q), 1e-3)
     for key in ("mrse_deg", "mae_deg"):
