@@ -67,10 +67,11 @@ import numpy as np
 from firmware import iqmath
 from firmware import qformats as Q
 from firmware.arith import Arith
+from firmware.ctrlparts import check_gains, make_clamped_integrator, make_error_filter
 from firmware.f32math import expf
 from firmware.isr import REF_Q1
 from firmware.kernel import closure_kernel, kernel
-from firmware.pid import DEFAULT_FC_HZ, DT_S, SH_FA, SH_FB, SH_I, filter_coefficients
+from firmware.pid import DEFAULT_FC_HZ, DT_S, filter_coefficients
 
 X_I, X_EPREV, X_D, X_PRIMED = range(4)
 NPJ = 4
@@ -305,12 +306,7 @@ def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ) 
     ValueError
         Naming the gain, its value and the allowed range, for a wrong length, NaN or out-of-range value.
     """
-    v = np.asarray(values_si, dtype=np.float64)
-    if v.shape != (6,):
-        raise ValueError(f"gains must have shape (6,) for {GAIN_NAMES}, got {v.shape}")
-    for name, x, lo, hi in zip(GAIN_NAMES, v, GAIN_LO, GAIN_HI, strict=True):
-        if not lo <= x <= hi:
-            raise ValueError(f"gain {name} = {x} is outside the allowed range [{lo}, {hi}]")
+    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
     a, b = filter_coefficients(fc_hz)
     si = []
     for j in range(2):
@@ -324,41 +320,27 @@ def make_flic_step(A: Arith):
     load, store = A.load, A.store
     adds, subs, rsmpy, sat = A.adds, A.subs, A.rsmpy, A.sat
     surf = _surface_kernel(A)
+    filt = make_error_filter(A, X_EPREV, X_D, X_PRIMED, G_FA, G_FB)
+    integ_load, integ_update = make_clamped_integrator(A, X_I, G_FKIDT)
     vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
     vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
     xmax = A.const(E_RANGE, Q_X)
     xmin = A.const(-E_RANGE, Q_X)
     ymax = A.const(DE_RANGE, Q.Q_RATE)
     ymin = A.const(-DE_RANGE, Q.Q_RATE)
-    zero = A.const(0.0, 0)
-    one = A.const(1.0, 0)
 
     def step(cs, gains, ref, qm, out):
         for j in range(2):
             xo = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
-            if load(cs, xo + X_PRIMED) == zero:
-                e_prev = e
-                d = zero
-                integ = zero
-                store(cs, xo + X_PRIMED, one)
-            else:
-                e_prev = load(cs, xo + X_EPREV)
-                d = load(cs, xo + X_D)
-                integ = load(cs, xo + X_I)
-            d = adds(rsmpy(d, load(gains, g + G_FA), SH_FA),
-                     rsmpy(subs(e, e_prev), load(gains, g + G_FB), SH_FB))
+            d, primed = filt(cs, xo, gains, g, e)
+            integ = integ_load(cs, xo, primed)
             x = sat(rsmpy(e, load(gains, g + G_FKP), SH_X), xmin, xmax)
             y = sat(rsmpy(d, load(gains, g + G_FKD), SH_Y), ymin, ymax)
             u = adds(surf(x, y), integ)
-            v = sat(u, vmin, vmax)
-            if not ((u >= vmax and e > zero) or (u <= vmin and e < zero)):
-                integ = sat(adds(integ, rsmpy(e, load(gains, g + G_FKIDT), SH_I)), vmin, vmax)
-            store(cs, xo + X_I, integ)
-            store(cs, xo + X_EPREV, e)
-            store(cs, xo + X_D, d)
-            store(out, j, v)
+            integ_update(cs, xo, gains, g, integ, e, u)
+            store(out, j, sat(u, vmin, vmax))
 
     return step
 

@@ -30,6 +30,10 @@ import numpy as np
 
 from firmware import qformats as Q
 from firmware.arith import Arith
+from firmware.ctrlparts import SH_FA as SH_FA  # the shared shifts are re-exported: tests and peers use them
+from firmware.ctrlparts import SH_FB as SH_FB
+from firmware.ctrlparts import SH_I as SH_I
+from firmware.ctrlparts import check_gains, make_clamped_integrator, make_error_filter
 from firmware.isr import REF_FF1, REF_Q1
 
 X_I, X_EPREV, X_D, X_PRIMED = range(4)
@@ -52,10 +56,7 @@ ENCODED_LAYOUT = tuple((f"{name}{j + 1}", q) for j in range(2)
                        for name, q in zip(("kp", "ki_dt", "kd", "filter_a", "filter_b"), GAIN_Q, strict=True))
 
 SH_P = Q.Q_ERR + Q.Q_GAIN - Q.Q_VOLT  # e * kp -> V
-SH_I = Q.Q_ERR + Q.Q_COEF - Q.Q_VOLT  # e * ki dt -> V
 SH_D = Q.Q_RATE + Q.Q_GAIN - Q.Q_VOLT  # d * kd -> V
-SH_FA = Q.Q_COEF  # d * a -> d
-SH_FB = Q.Q_ERR + Q.Q_GAIN - Q.Q_RATE  # delta e * b -> rate
 
 
 def filter_coefficients(fc_hz: float, dt: float = DT_S) -> tuple[float, float]:
@@ -75,12 +76,7 @@ def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ) 
     ValueError
         Naming the gain, its value and the allowed range, for a wrong length, NaN or out-of-range value.
     """
-    v = np.asarray(values_si, dtype=np.float64)
-    if v.shape != (6,):
-        raise ValueError(f"gains must have shape (6,) for {GAIN_NAMES}, got {v.shape}")
-    for name, x, lo, hi in zip(GAIN_NAMES, v, GAIN_LO, GAIN_HI, strict=True):
-        if not lo <= x <= hi:
-            raise ValueError(f"gain {name} = {x} is outside the allowed range [{lo}, {hi}]")
+    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
     a, b = filter_coefficients(fc_hz)
     si = []
     for j in range(2):
@@ -93,36 +89,22 @@ def make_pid_step(A: Arith):
     """PID + feed-forward step in arithmetic ``A`` (step signature of :mod:`firmware.isr`)."""
     load, store = A.load, A.store
     adds, subs, rsmpy, sat = A.adds, A.subs, A.rsmpy, A.sat
+    filt = make_error_filter(A, X_EPREV, X_D, X_PRIMED, G_FA, G_FB)
+    integ_load, integ_update = make_clamped_integrator(A, X_I, G_KIDT)
     vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
     vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
-    zero = A.const(0.0, 0)
-    one = A.const(1.0, 0)
 
     def step(cs, gains, ref, qm, out):
         for j in range(2):
             x = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
-            if load(cs, x + X_PRIMED) == zero:
-                e_prev = e
-                d = zero
-                integ = zero
-                store(cs, x + X_PRIMED, one)
-            else:
-                e_prev = load(cs, x + X_EPREV)
-                d = load(cs, x + X_D)
-                integ = load(cs, x + X_I)
-            d = adds(rsmpy(d, load(gains, g + G_FA), SH_FA),
-                     rsmpy(subs(e, e_prev), load(gains, g + G_FB), SH_FB))
+            d, primed = filt(cs, x, gains, g, e)
+            integ = integ_load(cs, x, primed)
             u = adds(rsmpy(e, load(gains, g + G_KP), SH_P), integ)
             u = adds(u, rsmpy(d, load(gains, g + G_KD), SH_D))
             u = adds(u, load(ref, REF_FF1 + j))
-            v = sat(u, vmin, vmax)
-            if not ((u >= vmax and e > zero) or (u <= vmin and e < zero)):
-                integ = sat(adds(integ, rsmpy(e, load(gains, g + G_KIDT), SH_I)), vmin, vmax)
-            store(cs, x + X_I, integ)
-            store(cs, x + X_EPREV, e)
-            store(cs, x + X_D, d)
-            store(out, j, v)
+            integ_update(cs, x, gains, g, integ, e, u)
+            store(out, j, sat(u, vmin, vmax))
 
     return step

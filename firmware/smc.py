@@ -61,8 +61,9 @@ import numpy as np
 from firmware import model as M
 from firmware import qformats as Q
 from firmware.arith import Arith
+from firmware.ctrlparts import check_gains, make_error_filter
 from firmware.isr import REF_Q1, REF_QD1, REF_QDD1, REF_TAU1
-from firmware.pid import DEFAULT_FC_HZ, SH_FA, SH_FB, filter_coefficients
+from firmware.pid import DEFAULT_FC_HZ, filter_coefficients
 
 X_EPREV, X_D, X_PRIMED, X_SIG, X_UC = range(5)
 NPJ = 5
@@ -126,12 +127,7 @@ def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ, 
     ValueError
         Naming the gain (or option), its value and the allowed range.
     """
-    v = np.asarray(values_si, dtype=np.float64)
-    if v.shape != (4,):
-        raise ValueError(f"gains must have shape (4,) for {GAIN_NAMES}, got {v.shape}")
-    for name, x, lo, hi in zip(GAIN_NAMES, v, GAIN_LO, GAIN_HI, strict=True):
-        if not lo <= x <= hi:
-            raise ValueError(f"gain {name} = {x} is outside the allowed range [{lo}, {hi}]")
+    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
     if not (phi == 0.0 or PHI_MIN <= phi <= PHI_MAX):
         raise ValueError(f"phi = {phi} is outside the allowed range: 0 or [{PHI_MIN}, {PHI_MAX}]")
     a, b = filter_coefficients(fc_hz)
@@ -153,22 +149,14 @@ def make_smc_step(A: Arith):
     rmax = A.const(1.0, Q_R)
     rmin = A.const(-1.0, Q_R)
     zero = A.const(0.0, 0)
-    one = A.const(1.0, 0)
+    filt = make_error_filter(A, X_EPREV, X_D, X_PRIMED, G_FA, G_FB)
 
     def step(cs, gains, ref, qm, out):
         for j in range(2):
             xo = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
-            if load(cs, xo + X_PRIMED) == zero:
-                e_prev = e
-                z2 = zero
-                store(cs, xo + X_PRIMED, one)
-            else:
-                e_prev = load(cs, xo + X_EPREV)
-                z2 = load(cs, xo + X_D)
-            z2 = adds(rsmpy(z2, load(gains, g + G_FA), SH_FA),
-                      rsmpy(subs(e, e_prev), load(gains, g + G_FB), SH_FB))
+            z2, _ = filt(cs, xo, gains, g, e)
             sigma = adds(rsmpy(e, load(gains, g + G_S1), SH_S), z2)
             k = load(gains, g + G_K)
             inv_phi = load(gains, g + G_INVPHI)
@@ -185,11 +173,8 @@ def make_smc_step(A: Arith):
                        rsmpy(load(gains, g + G_CVEL), load(ref, REF_QD1 + j), SH_C))
             ueq = adds(ueq, rsmpy(load(gains, g + G_CTAU), load(ref, REF_TAU1 + j), SH_T))
             ueq = adds(ueq, rsmpy(load(gains, g + G_KZ), z2, SH_C))
-            v = sat(adds(ueq, uc), vmin, vmax)
-            store(cs, xo + X_EPREV, e)
-            store(cs, xo + X_D, z2)
             store(cs, xo + X_SIG, sigma)
             store(cs, xo + X_UC, uc)
-            store(out, j, v)
+            store(out, j, sat(adds(ueq, uc), vmin, vmax))
 
     return step
