@@ -75,6 +75,9 @@ def test_fixed_within_bound_of_float(gains, seq) -> None:
         # saturate at +-2048 where float32 does not, and terms that cancel in float do not in IQ)
         assume(np.all(np.abs(kp * e) < HEADROOM) and np.all(np.abs(d) < HEADROOM)
                and np.all(np.abs(kd * d) < HEADROOM))
+        # ... including the filter's new-sample term b (e_k - e_{k-1}) (|de| <= ~8 rad in one period)
+        _, b = pid.filter_coefficients(pid.DEFAULT_FC_HZ)
+        assume(np.all(np.abs(b * np.diff(e)) < HEADROOM))
     # float32 rounds kp*e relative to 2^-24 (|kp e| up to ~25000 V before saturation): scale the bound
     assert np.max(np.abs(fo - io)) <= FIXED_VS_FLOAT_V + 24 * 2.0**-20 * len(seq)
 
