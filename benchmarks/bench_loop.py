@@ -25,13 +25,8 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import hashlib
-import os
-import shutil
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,11 +52,6 @@ _I32 = ctypes.c_int32
 _F64 = ctypes.c_double
 
 
-def _sources() -> list[Path]:
-    own = sorted(p for p in BENCH_C_DIR.iterdir() if p.suffix in (".c", ".h"))
-    return cbuild.sources() + own
-
-
 def build_c_loop(cc: str = "gcc") -> Path:
     """Compile ``firmware/c`` and ``benchmarks/c`` into one shared library, or return the cached one.
 
@@ -80,28 +70,7 @@ def build_c_loop(cc: str = "gcc") -> Path:
     RuntimeError
         If the compiler is missing or the build fails.
     """
-    if shutil.which(cc) is None:
-        raise RuntimeError(f"C compiler {cc!r} not found: install gcc to build benchmarks/c")
-    flags = cbuild.CFLAGS
-    h = hashlib.sha256(" ".join((cc,) + flags).encode())
-    for p in _sources():
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    out_dir = cbuild.build_dir()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"libdsptwin_bench_loop_{h.hexdigest()[:20]}.so"
-    if lib.exists():
-        return lib
-    c_files = [str(p) for p in _sources() if p.suffix == ".c"]
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
-    os.close(fd)
-    cmd = [cc, *flags, "-shared", "-I", str(cbuild.C_DIR), "-I", str(BENCH_C_DIR), *c_files, "-o", tmp, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        os.unlink(tmp)
-        raise RuntimeError(f"building benchmarks/c failed:\n{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
-    os.replace(tmp, lib)
-    return lib
+    return cbuild.build(cc=cc, extra_dir=BENCH_C_DIR, name="bench_loop")
 
 
 def load_c_loop(cc: str = "gcc") -> ctypes.CDLL:

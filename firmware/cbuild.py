@@ -37,7 +37,8 @@ def build_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "dsptwin" / "cbuild"
 
 
-def build(sanitize: bool = False, cc: str = "gcc", extra_flags: tuple[str, ...] = ()) -> Path:
+def build(sanitize: bool = False, cc: str = "gcc", extra_flags: tuple[str, ...] = (),
+          extra_dir: Path | None = None, name: str = "fw") -> Path:
     """Compile ``firmware/c/*.c`` into a shared library, or return the cached one.
 
     Parameters
@@ -48,6 +49,11 @@ def build(sanitize: bool = False, cc: str = "gcc", extra_flags: tuple[str, ...] 
         Compiler executable.
     extra_flags : tuple of str
         Further compiler flags (part of the cache key).
+    extra_dir : Path, optional
+        A further folder of C sources and headers compiled into the same library (e.g. ``benchmarks/c``,
+        which links the firmware with a C plant); it is also on the include path.
+    name : str
+        Library name stem (``libdsptwin_<name>_<hash>.so``).
 
     Returns
     -------
@@ -62,23 +68,27 @@ def build(sanitize: bool = False, cc: str = "gcc", extra_flags: tuple[str, ...] 
     if shutil.which(cc) is None:
         raise RuntimeError(f"C compiler {cc!r} not found: install gcc to build firmware/c")
     flags = CFLAGS + (SANITIZE_FLAGS if sanitize else ()) + tuple(extra_flags)
+    srcs = sources()
+    if extra_dir is not None:
+        srcs += sorted(p for p in extra_dir.iterdir() if p.suffix in (".c", ".h"))
     h = hashlib.sha256(" ".join((cc,) + flags).encode())
-    for p in sources():
+    for p in srcs:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     out_dir = build_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"libdsptwin_fw_{h.hexdigest()[:20]}.so"
+    lib = out_dir / f"libdsptwin_{name}_{h.hexdigest()[:20]}.so"
     if lib.exists():
         return lib
-    c_files = [str(p) for p in sources() if p.suffix == ".c"]
+    c_files = [str(p) for p in srcs if p.suffix == ".c"]
+    includes = ["-I", str(C_DIR)] + (["-I", str(extra_dir)] if extra_dir else [])
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
-    cmd = [cc, *flags, "-shared", "-I", str(C_DIR), *c_files, "-o", tmp, "-lm"]
+    cmd = [cc, *flags, "-shared", *includes, *c_files, "-o", tmp, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         os.unlink(tmp)
-        raise RuntimeError(f"building firmware/c failed:\n{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
+        raise RuntimeError(f"building {name} failed:\n{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
     os.replace(tmp, lib)
     return lib
 
