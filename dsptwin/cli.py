@@ -182,10 +182,33 @@ def cmd_hil(a: argparse.Namespace) -> int:
         transport = summary.get("transport", {})
         _print_summary(f"hil {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
                        f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
-        for k in ("ticks", "stopped", "bus", "pacing", "watchdog", "frames"):
-            if k in summary:
-                print(f"  {k:<20} {json.dumps(summary[k])}")
+        _print_can_summary(summary)
     return 0
+
+
+def _print_can_summary(s: dict[str, Any]) -> None:
+    """Frames, bus load, pacing and watchdog of a CAN run, one line each."""
+    pacing, bus = s.get("pacing", {}), s.get("bus", {})
+    wd, frames = s.get("watchdog", {}), s.get("frames", {})
+    rate = pacing.get("ticks_per_s", 0)
+    print(f"  {'ticks':<20} {s.get('ticks')} ({s.get('stopped')}), {rate:,.0f} ticks/s")
+    if "lateness_p99_us" in pacing:
+        print(f"  {'lateness':<20} p50 {pacing['lateness_p50_us']:.0f} us, "
+              f"p99 {pacing['lateness_p99_us']:.0f} us, max {pacing['lateness_max_us']:.0f} us, "
+              f"overruns {pacing['overruns']}")
+    print(f"  {'bus load':<20} {100 * bus.get('load_protocol', 0):.1f} % (protocol, worst-case stuffing), "
+          f"{100 * bus.get('load_measured', 0):.1f} % measured")
+    print(f"  {'frames sent':<20} " + ", ".join(f"{k} {v}" for k, v in frames.get("sent", {}).items()))
+    for node, per_id in frames.get("received", {}).items():
+        parts = []
+        for name, counts in per_id.items():
+            bad = {k: v for k, v in counts.items() if k not in ("ok", "ignored") and v}
+            parts.append(f"{name} ok {counts.get('ok', counts.get('ignored', 0))}"
+                         + (f" rejected {bad}" if bad else ""))
+        print(f"  {'received by ' + node:<20} " + ", ".join(parts))
+    events = wd.get("firmware_events", []) + wd.get("plant_events", [])
+    print(f"  {'watchdog':<20} {len(events)} events, {wd.get('encoder_periods_missed', 0)} encoder periods "
+          f"missed, {wd.get('clears_applied', 0)} clears")
 
 
 def cmd_hil_node(a: argparse.Namespace) -> int:
