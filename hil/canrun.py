@@ -207,6 +207,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     try:
         fw_bus = _wrap(buses[0], faults.get("firmware"), windows.get("firmware", ()), ss_fw, clock)
         pl_bus = _wrap(buses[1], faults.get("plant"), windows.get("plant", ()), ss_pl, clock)
+        buses[0], buses[1] = fw_bus, pl_bus  # a fault wrapper shuts its own bus down with it
         host = _Host(buses[2], log)
         fwn = FirmwareNode(fw_bus, fw, gains, n_record=n, dt=dt)
         sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
@@ -293,9 +294,11 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     ss_bus, ss_sensor = np.random.SeedSequence(seed).spawn(2)
     now = [0.0]
     raw = open_bus(iface, chan, bitrate)
+    outer = raw
     writer = can.Logger(str(log)) if log is not None else None
     try:
         bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
+        outer = bus  # shut down instead of raw: a fault wrapper shuts its own bus down with it
         if writer is not None:
             bus = _LoggingBus(bus, writer, now)
         pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" and role == "plant" else Lockstep()
@@ -358,7 +361,7 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     finally:
         if writer is not None:
             writer.stop()
-        raw.shutdown()
+        outer.shutdown()
 
 
 class _LoggingBus(can.BusABC):
