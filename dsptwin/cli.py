@@ -167,7 +167,8 @@ def cmd_hil(a: argparse.Namespace) -> int:
     faults = None
     if a.drop > 0:
         faults = {"firmware": FaultConfig(drop=a.drop), "plant": FaultConfig(drop=a.drop)}
-    res = run_can(fw, gains, pp, a.seconds, faults=faults, **_can_kwargs(a))
+    res = run_can(fw, gains, pp, a.seconds, faults=faults, overrun_budget=a.overrun_budget,
+                  rt_priority=a.rt_priority, **_can_kwargs(a))
     summary = dict(res.summary)
     if res.trace is not None and len(res.trace.t):
         summary.update(report.trace_metrics(res.trace, pp).to_dict())
@@ -278,6 +279,10 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     _can_options(p)
     p.add_argument("--drop", type=float, default=0.0, help="random frame drop probability on both nodes")
+    p.add_argument("--overrun-budget", type=int, default=None,
+                   help="realtime: overruns tolerated before the run stops (default 0.1 %% of the ticks)")
+    p.add_argument("--rt-priority", type=int, default=None,
+                   help="realtime: run under SCHED_FIFO at this priority (1..99) where the OS allows it")
     p.add_argument("--out", type=Path, default=None, help="directory for summary.json")
     p.set_defaults(func=cmd_hil)
 
