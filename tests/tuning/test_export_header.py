@@ -31,8 +31,8 @@ int main(int argc, char **argv) {
     c1 = malloc((size_t)n * sizeof *c1); c2 = malloc((size_t)n * sizeof *c2);
     rx = malloc((size_t)n * sizeof *rx); pwm = malloc((size_t)n * 4 * sizeof *pwm);
     dbg = malloc((size_t)n * 8 * sizeof *dbg);
-    if (fread(c1, sizeof *c1, (size_t)n, in) != (size_t)n || fread(c2, sizeof *c2, (size_t)n, in) != (size_t)n)
-        return 4;
+    if (fread(c1, sizeof *c1, (size_t)n, in) != (size_t)n) return 4;
+    if (fread(c2, sizeof *c2, (size_t)n, in) != (size_t)n) return 4;
     fclose(in);
     for (k = 0; k < n; k++) rx[k] = 1;
     sys[SYS_STATE] = STATE_RUN;
@@ -49,7 +49,9 @@ int main(int argc, char **argv) {
 
 def test_c_literals_read_back_exactly() -> None:
     assert c_float(150.0) == "150.0f"
-    assert float(c_float(0.1)[:-1]) == float(np.float32(0.1)) or np.float32(c_float(0.1)[:-1]) == np.float32(0.1)
+    for x in (0.1, 1.0 / 3.0, 1e-30, -123456.789, 3.4e38):
+        text = c_float(x)
+        assert text.endswith("f") and np.float32(float(text[:-1])) == np.float32(x)  # what a C compiler reads
     assert c_int32(-(2**31)) == "(-2147483647 - 1)"
     with pytest.raises(ValueError, match="not finite"):
         c_float(float("nan"))
