@@ -11,11 +11,10 @@ CLI wraps the same functions).
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from firmware.registry import Firmware, make_firmware
 from hil.bus import open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
+from hil.files import atomic_write
 from hil.loop import Trace
 from hil.nodes import FirmwareNode, PlantNode
 from hil.pacing import Lockstep, Realtime
@@ -392,25 +392,13 @@ class _LoggingBus(can.BusABC):
 
 
 def _write_json(path: Path, obj: object) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, default=str)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(path, json.dumps(obj, indent=2, default=str))
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write(path, buf.getvalue())
 
 
 def main(argv: list[str] | None = None) -> int:

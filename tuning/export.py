@@ -15,7 +15,6 @@ import importlib
 import math
 import os
 import re
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 
 from firmware import model as fw_model
 from firmware.registry import Firmware
+from hil.files import atomic_write
 
 
 def encoded_layout(fw: Firmware) -> tuple[tuple[str, int], ...]:
@@ -139,17 +139,7 @@ def write_header(path: str | os.PathLike[str], fw: Firmware, gains_si: np.ndarra
     Path
         The header path.
     """
-    path = Path(path)
-    text = header_text(fw, gains_si, meta)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, header_text(fw, gains_si, meta))
 
 
 __all__ = ["c_float", "c_int32", "encoded_layout", "header_text", "write_header"]

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from hil.files import atomic_write
 from tuning.optimizer import Bounds
 
 __all__ = ["save_gains", "load_gains", "read_gains", "GainsFile"]
@@ -121,17 +121,7 @@ def save_gains(
     }
     if meta:
         doc["meta"] = _plain(dict(meta), "meta")
-    data = tomli_w.dumps(doc).encode("utf-8")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, tomli_w.dumps(doc))
     return path
 
 

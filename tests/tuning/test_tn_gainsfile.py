@@ -153,7 +153,7 @@ def test_failed_rename_cleans_up_the_temporary(tmp_path, monkeypatch):
         assert Path(src).exists() and Path(src).parent == tmp_path  # written beside the target first
         raise OSError("disk full")
 
-    monkeypatch.setattr("tuning.gainsfile.os.replace", broken_replace)
+    monkeypatch.setattr("hil.files.os.replace", broken_replace)
     with pytest.raises(OSError, match="disk full"):
         save_gains(p, "pid", "fixed", ["a"], [2.0])
     assert load_gains(p)[1] == {"a": 1.0}
