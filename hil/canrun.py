@@ -27,7 +27,7 @@ from hil.bus import open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
 from hil.files import atomic_write
-from hil.loop import Trace
+from hil.loop import Trace, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode
 from hil.pacing import Lockstep, Realtime
 from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, load_database
@@ -45,12 +45,6 @@ class CanRun:
     trace: Trace | None = None
     counts: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
-
-
-def _n_ticks(seconds: float, dt: float) -> int:
-    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
-        raise ValueError(f"seconds = {seconds!r}: must be in (0, 3600]")
-    return int(round(seconds / dt))
 
 
 def _ticks(ms: float, dt: float) -> int:
@@ -189,7 +183,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     _check_mode(mode)
     plant_params = plant_params or PlantParams.default()
     dt = plant_params.dt
-    n = _n_ticks(seconds, dt)
+    n = n_ticks_of(seconds, dt)
     faults = dict(faults or {})
     windows = dict(windows or {})
     for key in (*faults, *windows):
@@ -286,7 +280,7 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     _check_mode(mode)
     plant_params = plant_params or PlantParams.default()
     dt = plant_params.dt
-    n = _n_ticks(seconds, dt)
+    n = n_ticks_of(seconds, dt)
     iface, chan = resolve(interface, channel)
     # Lockstep across processes: wait long for the peer's frame (an emulated VM is ~100x slower).
     timeout = _rx_timeout(iface, mode, rx_timeout_s, dt) if rx_timeout_s is not None or mode == "realtime" \

@@ -25,6 +25,7 @@ from functools import cache, lru_cache
 import numba
 import numpy as np
 
+from firmware.isr import SYS_FAULT
 from firmware.kernel import closure_kernel
 from firmware.registry import Firmware
 from plant.robot import S_Q1, S_Q2, PlantParams, initial_state, pack, plant_step
@@ -119,7 +120,9 @@ def _make_tick(isr, step):
         rec[R_C2] = counts[1]
         # eQEP position counters are 32-bit and wrap.
         isr(sys_state, ctrl_state, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, True, pwm, dbg)
-        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], True, counts)
+        # A latched fault also drops the driver-enable line (the CAN PWM frame's Enable bit): bridge off.
+        enable = sys_state[SYS_FAULT] == 0
+        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], enable, counts)
         rec[R_QD1] = dbg[0]
         rec[R_QD2] = dbg[1]
         rec[R_QM1] = dbg[2]
@@ -192,12 +195,30 @@ def _packed(plant_params: PlantParams) -> np.ndarray:
 
 
 def _limits(early_stop: EarlyStop, dt: float) -> np.ndarray:
-    return np.array([early_stop.max_error_rad, round(early_stop.max_saturated_s / dt), early_stop.v_limit])
+    sat_ticks = round(early_stop.max_saturated_s / dt)
+    if sat_ticks < 1:
+        raise ValueError(f"EarlyStop.max_saturated_s = {early_stop.max_saturated_s!r} s: must be at least "
+                         f"one control period ({dt} s)")
+    return np.array([early_stop.max_error_rad, sat_ticks, early_stop.v_limit])
 
 
-def _check_seconds(seconds: float, dt: float) -> int:
-    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
-        raise ValueError(f"seconds = {seconds!r}: must be in (0, 3600]")
+def n_ticks_of(seconds: float, dt: float) -> int:
+    """Control periods in ``seconds`` of simulated time; ValueError unless in [one period, 3600 s].
+
+    Parameters
+    ----------
+    seconds : float
+        Simulated time (s).
+    dt : float
+        Control period (s).
+
+    Returns
+    -------
+    int
+        ``round(seconds / dt)``, at least 1.
+    """
+    if not (math.isfinite(seconds) and 0 < seconds <= 3600 and round(seconds / dt) >= 1):
+        raise ValueError(f"seconds = {seconds!r}: must be in [{dt}, 3600] (at least one control period)")
     return int(round(seconds / dt))
 
 
@@ -226,7 +247,7 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantP
     plant_params = plant_params or PlantParams.default()
     early_stop = early_stop or EarlyStop()
     dt = plant_params.dt
-    n_ticks = _check_seconds(seconds, dt)
+    n_ticks = n_ticks_of(seconds, dt)
     gains_si = fw.default_gains if gains is None else np.asarray(gains, dtype=np.float64)
     encoded = fw.encode_gains(gains_si)
     sys_state, ctrl_state = fw.new_state()
@@ -291,7 +312,7 @@ def simulate_batch(fw: Firmware, gains: np.ndarray, plant_params: PlantParams | 
     if gains.shape[1] != len(fw.gain_names):
         raise ValueError(f"gains has {gains.shape[1]} columns: expected {len(fw.gain_names)} "
                          f"({', '.join(fw.gain_names)})")
-    n_ticks = _check_seconds(seconds, plant_params.dt)
+    n_ticks = n_ticks_of(seconds, plant_params.dt)
     n = gains.shape[0]
     encoded = np.stack([fw.encode_gains(row) for row in gains])
     states = [fw.new_state() for _ in range(n)]

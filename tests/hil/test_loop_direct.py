@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware import make_firmware
-from hil.loop import PENALTY_COST, simulate, simulate_batch
+from hil.loop import PENALTY_COST, EarlyStop, simulate, simulate_batch
 from plant.robot import PlantParams
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,10 +42,19 @@ def test_diverging_gains_stop_early_with_penalty() -> None:
     assert res.costs[0] > PENALTY_COST
 
 
-def test_bad_seconds_is_rejected() -> None:
+@pytest.mark.parametrize("seconds", [-1.0, 0.0, 0.0004, float("nan"), 4000.0])
+def test_bad_seconds_is_rejected(seconds: float) -> None:
     fw = make_firmware("pid", "fixed")
     with pytest.raises(ValueError, match="seconds"):
-        simulate(fw, seconds=-1.0)
+        simulate(fw, seconds=seconds)
+    with pytest.raises(ValueError, match="seconds"):
+        simulate_batch(fw, fw.default_gains[None, :], seconds=seconds)
+
+
+def test_saturation_limit_shorter_than_a_period_is_rejected() -> None:
+    fw = make_firmware("pid", "fixed")
+    with pytest.raises(ValueError, match="max_saturated_s"):
+        simulate(fw, seconds=1.0, early_stop=EarlyStop(max_saturated_s=1e-4))
 
 
 SCRIPT = """
