@@ -117,6 +117,7 @@ class _Host:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.stop()
+            self.writer = None
 
 
 def _frames_summary(sent: dict, rx: Mapping[str, dict], faulty: Mapping[str, can.BusABC]) -> dict:
@@ -197,8 +198,10 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     def clock() -> float:
         return now[0]
 
-    buses = [open_bus(iface, chan, bitrate) for _ in range(3)]
+    buses: list[can.BusABC] = []
+    host = None
     try:
+        buses += [open_bus(iface, chan, bitrate) for _ in range(3)]
         fw_bus = _wrap(buses[0], faults.get("firmware"), windows.get("firmware", ()), ss_fw, clock)
         pl_bus = _wrap(buses[1], faults.get("plant"), windows.get("plant", ()), ss_pl, clock)
         buses[0], buses[1] = fw_bus, pl_bus  # a fault wrapper shuts its own bus down with it
@@ -251,6 +254,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         return CanRun(summary, _trace(fwn, pln, ticks, dt), pln.record_counts[:ticks].copy(),
                       {"firmware": fwn, "plant": pln})
     finally:
+        if host is not None:
+            host.close()  # idempotent; on a failure the log file is complete up to it
         for b in buses:
             b.shutdown()
 
@@ -292,9 +297,9 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     writer = can.Logger(str(log)) if log is not None else None
     try:
         bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
-        outer = bus  # shut down instead of raw: a fault wrapper shuts its own bus down with it
+        outer = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
         if writer is not None:
-            bus = _LoggingBus(bus, writer, now)
+            bus = outer = _LoggingBus(bus, writer, now)
         pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" and role == "plant" else Lockstep()
         stopped, ticks = "completed", 0
         if role == "plant":
@@ -382,7 +387,9 @@ class _LoggingBus(can.BusABC):
         return self.bus.summary() if isinstance(self.bus, FaultyBus) else {}
 
     def shutdown(self) -> None:
+        """Shut down the wrapped bus too."""
         super().shutdown()
+        self.bus.shutdown()
 
 
 def _write_json(path: Path, obj: object) -> None:

@@ -51,7 +51,7 @@ def _poll(bus: can.BusABC, rx: Receiver, timeout: float, want: int, expected: in
 
     Valid frames of other accepted IDs go to ``on_other(frame_id, values)``; the rest is counted by ``rx``.
     """
-    deadline = None
+    deadline = time.perf_counter() + timeout
     remaining = timeout
     while True:
         msg = bus.recv(remaining)
@@ -64,12 +64,7 @@ def _poll(bus: can.BusABC, rx: Receiver, timeout: float, want: int, expected: in
                 return values
             on_other(fid, values)
         if timeout > 0:
-            now = time.perf_counter()
-            if deadline is None:
-                deadline = now + timeout
-            remaining = deadline - now
-            if remaining <= 0:
-                remaining = 0.0
+            remaining = max(0.0, deadline - time.perf_counter())
 
 
 class FirmwareNode:
