@@ -10,7 +10,7 @@
  * Stores e and d, sets the primed flag; returns d (Q20) and *primed = 0 on the first call after a reset. */
 static inline A_REG A_SFX(ctrl_error_filter)(A_STO *xs, const A_STO *gs, int32_t x_eprev, int32_t x_d,
                                               int32_t x_primed, int32_t g_fa, int32_t g_fb, A_REG e,
-                                              int *primed)
+                                              int32_t *primed)
 {
     const A_REG zero = A_CONST(0.0, 0);
     const A_REG one = A_CONST(1.0, 0);
@@ -33,7 +33,7 @@ static inline A_REG A_SFX(ctrl_error_filter)(A_STO *xs, const A_STO *gs, int32_t
 }
 
 /* The integrator term of this period (V, Q20): 0 unless primed (the error filter's flag). */
-static inline A_REG A_SFX(ctrl_integ_load)(const A_STO *xs, int32_t x_i, int primed)
+static inline A_REG A_SFX(ctrl_integ_load)(const A_STO *xs, int32_t x_i, int32_t primed)
 {
     return primed ? A_LOAD(xs, x_i) : A_CONST(0.0, 0);
 }

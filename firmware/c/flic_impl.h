@@ -19,7 +19,7 @@ void A_SFX(flic_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_ST
         A_STO *xs = cs + j * FLIC_NPJ;
         const A_STO *gs = gains + j * FLIC_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));
-        int primed;
+        int32_t primed;
         const A_REG d = A_SFX(ctrl_error_filter)(xs, gs, FLIC_X_EPREV, FLIC_X_D, FLIC_X_PRIMED, FLIC_G_FA,
                                                  FLIC_G_FB, e, &primed);
         const A_REG integ = A_SFX(ctrl_integ_load)(xs, FLIC_X_I, primed);

@@ -14,7 +14,7 @@ void A_SFX(pid_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO
         A_STO *xs = cs + j * PID_NPJ;
         const A_STO *gs = gains + j * PID_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));
-        int primed;
+        int32_t primed;
         const A_REG d = A_SFX(ctrl_error_filter)(xs, gs, PID_X_EPREV, PID_X_D, PID_X_PRIMED, PID_G_FA,
                                                  PID_G_FB, e, &primed);
         const A_REG integ = A_SFX(ctrl_integ_load)(xs, PID_X_I, primed);

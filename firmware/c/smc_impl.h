@@ -20,7 +20,7 @@ void A_SFX(smc_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO
         A_STO *xs = cs + j * SMC_NPJ;
         const A_STO *gs = gains + j * SMC_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));
-        int primed;
+        int32_t primed;
         const A_REG z2 = A_SFX(ctrl_error_filter)(xs, gs, SMC_X_EPREV, SMC_X_D, SMC_X_PRIMED, SMC_G_FA,
                                                   SMC_G_FB, e, &primed);
         A_REG sigma, k, inv_phi, uc, ueq;
