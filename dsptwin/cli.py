@@ -100,8 +100,10 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 def cmd_tune(a: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from firmware import make_firmware
     from tuning.tune import tune, write_tune_outputs
 
+    start = _load_gains(make_firmware(a.controller, a.arith), a.gains) if a.gains else None
     bar = tqdm(total=a.iterations, desc=f"{a.optimizer} {a.controller}/{a.arith}", unit="it",
                disable=a.quiet, file=sys.stderr)
 
@@ -111,7 +113,7 @@ def cmd_tune(a: argparse.Namespace) -> int:
 
     try:
         tr = tune(a.controller, a.arith, a.optimizer, a.particles, a.iterations, a.seed, a.payload_kg,
-                  a.seconds, screen=not a.no_screen, callback=progress)
+                  a.seconds, screen=not a.no_screen, callback=progress, start_gains=start)
     finally:
         bar.close()
     r = tr.result
@@ -305,7 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         return int(a.func(a) or 0)
-    except ValueError as exc:
+    except (ValueError, OSError, TimeoutError) as exc:  # bad input, unreadable file, absent CAN peer
         print(f"dsptwin {a.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -44,6 +44,11 @@ def test_tune_writes_gains_history_plot_header_summary(tmp_path: Path) -> None:
     assert main(["simulate", "--gains", str(out / "gains.toml"), "--seconds", "1"]) == 0
     assert main(["export-header", "--gains", str(out / "gains.toml"), "--out", str(tmp_path / "g.h")]) == 0
     assert "#ifndef DSPTWIN_GAINS_PID_FIXED_H" in (tmp_path / "g.h").read_text()
+    # tuning again from the tuned gains starts where the first run ended
+    again = tmp_path / "again"
+    assert main(["tune", "--particles", "4", "--iterations", "1", "--seconds", "1", "--quiet", "--gains",
+                 str(out / "gains.toml"), "--out", str(again)]) == 0
+    assert json.loads((again / "summary.json").read_text())["start_cost"] == summary["best_cost"]
 
 
 def test_bad_gains_file_fails_with_a_clear_message(tmp_path: Path,

@@ -44,6 +44,8 @@ class LoopCost:
         Simulated time per evaluation (s).
     screen : bool
         Reject linearised-unstable gain sets before simulating them.
+    early_stop : EarlyStop
+        When a simulated run stops early with a penalty cost.
     """
 
     fw: Firmware
@@ -51,8 +53,8 @@ class LoopCost:
     seconds: float = 28.0
     screen: bool = True
     early_stop: EarlyStop = field(default_factory=EarlyStop)
-    n_screened: int = 0
-    n_simulated: int = 0
+    n_screened: int = 0  # gain sets rejected by the stability screen so far
+    n_simulated: int = 0  # gain sets simulated so far
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
@@ -82,7 +84,7 @@ class TuneResult:
     date: str
 
 
-def check_positive_int(name: str, value: int, lo: int, hi: int) -> int:
+def check_int_range(name: str, value: int, lo: int, hi: int) -> int:
     """Validate an integer option in ``[lo, hi]`` with a message naming it."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or not lo <= value <= hi:
         raise ValueError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}]")
@@ -92,7 +94,7 @@ def check_positive_int(name: str, value: int, lo: int, hi: int) -> int:
 def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", particles: int = 30,
          iterations: int = 100, seed: int = 1, payload_kg: float = 0.0, seconds: float = 28.0,
          screen: bool = True, callback: Callable[[Progress], Any] | None = None,
-         **optimizer_options: Any) -> TuneResult:
+         start_gains: np.ndarray | None = None, **optimizer_options: Any) -> TuneResult:
     """Tune the gains of one controller on the study's task.
 
     Parameters
@@ -101,7 +103,7 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     arith : {"fixed", "float"}
     optimizer : {"pso", "de", "ga"}
     particles : int
-        Population size (1..1000).
+        Population size (2..1000).
     iterations : int
         Iteration (generation) budget (1..100000).
     seed : int
@@ -114,6 +116,9 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         Reject linearised-unstable gain sets before simulating them.
     callback : callable, optional
         Called with a :class:`tuning.optimizer.Progress` after each iteration (the CLI's progress bar).
+    start_gains : array_like, optional
+        Starting gains (SI, order ``gain_names``), one member of the initial population; default the
+        firmware's built-in gains.
     **optimizer_options
         Passed to the optimiser.
 
@@ -123,21 +128,20 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     """
     if optimizer not in METHODS:
         raise ValueError(f"optimizer = {optimizer!r} is not one of {list(METHODS)}")
-    particles = check_positive_int("particles", particles, 2, 1000)
-    iterations = check_positive_int("iterations", iterations, 1, 100_000)
+    particles = check_int_range("particles", particles, 2, 1000)
+    iterations = check_int_range("iterations", iterations, 1, 100_000)
     fw = make_firmware(controller, arith)
     plant_params = PlantParams.default(payload_kg=payload_kg)
     cost = LoopCost(fw, plant_params, seconds, screen)
     lo, hi = fw.gain_bounds
     bounds = Bounds(lo, hi, names=list(fw.gain_names))
-    start = fw.default_gains.copy()
+    start = fw.default_gains.copy() if start_gains is None else np.asarray(start_gains, dtype=np.float64)
+    bounds.check_points(start[None, :], "start_gains")
     start_cost = float(cost(start[None, :])[0])
-    # The starting gains seed one particle so the result can never be worse than the start.
-    init = np.random.default_rng(seed).uniform(lo, hi, size=(particles, lo.size))
-    init[0] = start
     size_key = "n_particles" if optimizer == "pso" else "population"
+    # The starting gains are one member of the initial population: the result is never worse than them.
     options = {size_key: particles, "max_iter": iterations, "seed": seed, "callback": callback,
-               "init_positions": init}
+               "init_positions": start[None, :]}
     options.update(optimizer_options)
     result = minimize(optimizer, cost, bounds, **options)
     return TuneResult(fw=fw, plant_params=plant_params, result=result, start_gains=start,
