@@ -14,8 +14,12 @@ Per joint, one call = one period ``dt`` (1 ms)::
   integration (clamping): the integrator holds when ``u >= +24 V`` and ``e > 0`` or ``u <= -24 V`` and
   ``e < 0``, and is itself clamped to +-24 V.
 - Intermediate terms saturate at the Q20 range (+-2048 V for ``kp e``, ``kd d`` and their sums, +-2048 rad/s
-  for ``d``). While every term stays inside it the IQ output is within 2 mV of the float32 output
-  (tested); beyond it, e.g. ``kd d = -2151 V`` cancelling ``kp e = +1996 V``, the two can differ by volts.
+  for ``d``). While every term stays inside it, the IQ output is within
+  ``2 mV + (kp + 2 kd b + n ki dt) delta`` of the float32 output after ``n`` periods (tested), where
+  ``delta = 2^-20`` rad bounds how far the two computed errors ``e`` can differ from their inputs alone
+  (float32 angles near 2 pi have a ULP of 4.8e-7 rad, Q24 angles a resolution of 6e-8 rad; the derivative
+  filter passes at most ``2 b delta`` to ``d``); beyond the headroom, e.g. ``kd d = -2151 V`` cancelling
+  ``kp e = +1996 V``, the two can differ by volts.
 - Bumpless reset: the reset state is all zeros with the "primed" flag clear; the first call after a reset
   sets ``e_{k-1} = e_k`` (no derivative kick) and starts from ``I = 0``.
 

@@ -60,7 +60,20 @@ FIXED_VS_FLOAT_V = 2e-3  # volts: far below one PWM step (6.4 mV)
 HEADROOM = 2000.0  # |terms| below the Q20 range (+-2048 V, +-2048 rad/s): no intermediate saturation
 
 
-@given(gains=GAINS, seq=st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1, max_size=30))
+@st.composite
+def walks(draw, min_size: int = 5, max_size: int = 40) -> list[tuple[float, ...]]:
+    """Closed-loop-like inputs: angles from a random start moving by at most 0.01 rad per period (so the
+    filter and the integrator build a real history), feed-forward anywhere in +-30 V."""
+    n = draw(st.integers(min_size, max_size))
+    start = np.array(draw(st.tuples(ANG, ANG, ANG, ANG)))
+    steps = np.array(draw(st.lists(st.tuples(*[st.floats(-0.01, 0.01)] * 4), min_size=n, max_size=n)))
+    path = np.clip(start + np.cumsum(steps, axis=0), -2 * np.pi, 2 * np.pi)
+    ff = draw(st.lists(st.tuples(FF, FF), min_size=n, max_size=n))
+    return [(*map(float, row), *f) for row, f in zip(path, ff, strict=True)]
+
+
+@given(gains=GAINS, seq=st.one_of(walks(), st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1,
+                                                     max_size=30)))
 def test_fixed_within_bound_of_float(gains, seq) -> None:
     # the float run uses the IQ-quantised gains, so that the bound is about the arithmetic, not gain rounding
     g_iq = pid.encode_gains(np.array(gains), arith.IQ)
@@ -78,8 +91,13 @@ def test_fixed_within_bound_of_float(gains, seq) -> None:
         # ... including the filter's new-sample term b (e_k - e_{k-1}) (|de| <= ~8 rad in one period)
         _, b = pid.filter_coefficients(pid.DEFAULT_FC_HZ)
         assume(np.all(np.abs(b * np.diff(e)) < HEADROOM))
-    # float32 rounds kp*e relative to 2^-24 (|kp e| up to ~25000 V before saturation): scale the bound
-    assert np.max(np.abs(fo - io)) <= FIXED_VS_FLOAT_V + 24 * 2.0**-20 * len(seq)
+    # + the input representation of e (float32 ULP 4.8e-7 rad near 2 pi, Q24 6e-8 rad: delta = 2^-20 rad)
+    # through kp, the filter (2 b delta) and the integrator, + float32 rounding of the sums per period
+    _, b = pid.filter_coefficients(pid.DEFAULT_FC_HZ)
+    n = len(seq)
+    kp, ki, kd = (max(gains[i], gains[3 + i]) for i in range(3))
+    quant = (kp + 2 * kd * b + n * ki * pid.DT_S) * 2.0**-20
+    assert np.max(np.abs(fo - io)) <= FIXED_VS_FLOAT_V + quant + 24 * 2.0**-20 * n
 
 
 @pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
