@@ -1,10 +1,10 @@
 """Q formats of every fixed-point signal of the firmware, with range and resolution.
 
 A Q``n`` value is an int32 ``a`` meaning ``a / 2**n``: range ``[-2**(31-n), 2**(31-n) - 2**-n]``,
-resolution ``2**-n``. The controllers work on JOINT angles (the motor angle is ~ 86 or 291 times larger and
-would overflow Q24 after ~0.4 rad of motor travel... of joint travel at 291:1; it never appears in the
-controller). Limits below are the documented operating domain: the property tests draw inputs over it and
-assert that no intermediate leaves int32 unless a saturating operation is documented at that point.
+resolution ``2**-n``. The controllers work on JOINT angles: the motor angle is 86 or 291 times larger, so
+in Q24 (+-128 rad) it would overflow after 0.44 rad of joint 2 travel; it never appears in the controller.
+Limits below are the documented operating domain: the property tests draw inputs over it and assert that
+no intermediate leaves int32 unless a saturating operation is documented at that point.
 
 =============  =====  ==================  ===================  ===========================================
 signal         Q      representable       resolution           operating domain / note
@@ -13,10 +13,10 @@ joint angle    Q24    +-128 rad           5.96e-8 rad          |q| <= 2 pi (watc
                                                                encoder LSB 5.1e-6 rad (j1), 1.1e-5 rad (j2)
 angle error    Q24    +-128 rad           5.96e-8 rad          |e| <= 4 pi (difference of two angles)
 joint rate     Q20    +-2048 rad/s        9.54e-7 rad/s        |qd| <= 64 rad/s; filtered de/dt saturates
-joint accel    Q20    +-2048 rad/s^2      9.54e-7 rad/s^2      reference qdd (|qdd| < 10 in the task)
+joint accel    Q20    +-2048 rad/s^2      9.54e-7 rad/s^2      |qdd| <= 1000 (the task's reference: < 10)
 voltage        Q20    +-2048 V            9.54e-7 V            every voltage sum saturates, output +-24 V
-load torque    Q20    +-2048 N m          9.54e-7 N m          nominal inverse dynamics, |tau| < 5 N m
-gain (V/rad)   Q16    +-32768             1.53e-5              kp <= 2000 V/rad, kd <= 100 V s/rad,
+load torque    Q20    +-2048 N m          9.54e-7 N m          |tau| <= 50 N m (the task's nominal: < 5)
+gain (V/rad)   Q16    +-32768             1.53e-5              kp <= 2000 V/rad, kd <= 50 V s/rad,
                                                                filter coefficient b = (1-a)/dt <= 1000 1/s
 coefficient    Q24    +-128               5.96e-8              ki*dt (<= 20 V/rad), filter pole a in [0, 1)
 counts -> rad  Q(24+s) per joint          see peripherals      rad-per-count constant, shift s maximal

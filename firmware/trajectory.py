@@ -144,7 +144,7 @@ def start_point():
 def reference(p, k):
     """Reference at tick ``k`` (t = k dt): ``(q1, q2, qd1, qd2, qdd1, qdd2)``, float32 (rad, rad/s, rad/s^2).
 
-    ``k < 0`` gives the initial rest pose.
+    ``k <= 0`` gives the initial rest pose.
     """
     if k <= 0:
         return _F0, _F0, _F0, _F0, _F0, _F0

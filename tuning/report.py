@@ -77,10 +77,15 @@ def write_json(path: Path, obj: Any) -> None:
 
 
 def write_trace_csv(path: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray) -> None:
-    """The per-period trace as CSV (SI units; angles in rad, positions in m, voltages in V)."""
+    """The per-period trace as CSV (SI units; angles in rad, positions in m, voltages in V).
+
+    ``q*`` are the true link angles, ``qm*`` the angles the firmware measured; ``x_true, y_true`` is the true
+    tip position (from ``q``).
+    """
     cols = np.column_stack([trace.t, trace.q_des, trace.q_true, trace.q_meas, trace.volts, p_des, p_act,
                             trace.fault])
-    header = ("t_s,qd1_rad,qd2_rad,q1_rad,q2_rad,qm1_rad,qm2_rad,v1_V,v2_V,xd_m,yd_m,x_m,y_m,fault_flags")
+    header = ("t_s,qd1_rad,qd2_rad,q1_rad,q2_rad,qm1_rad,qm2_rad,v1_V,v2_V,xd_m,yd_m,x_true_m,y_true_m,"
+              "fault_flags")
     np.savetxt(path, cols, delimiter=",", header=header, comments="", fmt="%.9g")
 
 

@@ -50,7 +50,8 @@ from plant.robot import (
     plant_step,
 )
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is needed to build benchmarks/c")
+if shutil.which("gcc") is None:  # a missing compiler is a broken set-up, not a reason to skip
+    pytest.fail("gcc is needed to build benchmarks/c (apt-get install gcc)", pytrace=False)
 
 ROOT = Path(__file__).resolve().parents[2]
 
