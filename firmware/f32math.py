@@ -146,11 +146,8 @@ def _reduce_pio2(x):
 
 
 @kernel
-def sinf(x):
-    """float32 ``sin(x)`` (accurate for ``|x| <= 8192``; NaN for ``|x| > 65536``)."""
-    if not (x <= _TRIG_MAX and x >= -_TRIG_MAX):
-        return _NAN
-    quad, r = _reduce_pio2(x)
+def _sin_quadrant(r, quad):
+    """``sin(r + quad pi/2)`` for the reduced argument ``r`` and quadrant ``quad`` in 0..3."""
     if quad == 0:
         return _sin_poly(r)
     if quad == 1:
@@ -161,18 +158,21 @@ def sinf(x):
 
 
 @kernel
-def cosf(x):
-    """float32 ``cos(x)`` (accurate for ``|x| <= 8192``; NaN for ``|x| > 65536``)."""
+def sinf(x):
+    """float32 ``sin(x)`` (accurate for ``|x| <= 8192``; NaN for ``|x| > 65536``)."""
     if not (x <= _TRIG_MAX and x >= -_TRIG_MAX):
         return _NAN
     quad, r = _reduce_pio2(x)
-    if quad == 0:
-        return _cos_poly(r)
-    if quad == 1:
-        return -_sin_poly(r)
-    if quad == 2:
-        return -_cos_poly(r)
-    return _sin_poly(r)
+    return _sin_quadrant(r, quad)
+
+
+@kernel
+def cosf(x):
+    """float32 ``cos(x)`` = ``sin(x + pi/2)``: one quadrant on (same accuracy and range as :func:`sinf`)."""
+    if not (x <= _TRIG_MAX and x >= -_TRIG_MAX):
+        return _NAN
+    quad, r = _reduce_pio2(x)
+    return _sin_quadrant(r, (quad + 1) & 3)
 
 
 @kernel

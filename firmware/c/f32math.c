@@ -80,14 +80,9 @@ static int32_t reduce_pio2(float x, float *r)
     return k & 3;
 }
 
-float f32_sinf(float x)
+/* sin(r + quad pi/2) for the reduced argument r and quadrant quad in 0..3. */
+static float sin_quadrant(float r, int32_t quad)
 {
-    float r;
-    int32_t quad;
-    if (!(x <= TRIG_MAX && x >= -TRIG_MAX)) {
-        return NAN;
-    }
-    quad = reduce_pio2(x, &r);
     if (quad == 0) {
         return sin_poly(r);
     }
@@ -100,6 +95,18 @@ float f32_sinf(float x)
     return -cos_poly(r);
 }
 
+float f32_sinf(float x)
+{
+    float r;
+    int32_t quad;
+    if (!(x <= TRIG_MAX && x >= -TRIG_MAX)) {
+        return NAN;
+    }
+    quad = reduce_pio2(x, &r);
+    return sin_quadrant(r, quad);
+}
+
+/* cos(x) = sin(x + pi/2): one quadrant on. */
 float f32_cosf(float x)
 {
     float r;
@@ -108,16 +115,7 @@ float f32_cosf(float x)
         return NAN;
     }
     quad = reduce_pio2(x, &r);
-    if (quad == 0) {
-        return cos_poly(r);
-    }
-    if (quad == 1) {
-        return -sin_poly(r);
-    }
-    if (quad == 2) {
-        return -cos_poly(r);
-    }
-    return sin_poly(r);
+    return sin_quadrant(r, (quad + 1) & 3);
 }
 
 float f32_atanf(float x)
