@@ -174,14 +174,17 @@ def run_c_loop(fw: Firmware, gains: np.ndarray | None = None, plant_params: Plan
 
 
 def c_plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, duty2: float, dir2: int,
-                 enable: bool, lib: ctypes.CDLL | None = None) -> np.ndarray:
-    """The C port of :func:`plant.robot.plant_step`: updates ``state`` in place, returns the two counts."""
+                 drive: int, lib: ctypes.CDLL | None = None) -> np.ndarray:
+    """The C port of :func:`plant.robot.plant_step`: updates ``state`` in place, returns the two counts.
+
+    ``drive``: the driver state (:mod:`hardware.driver`; True / False mean drive / coast).
+    """
     if state.shape != (NSTATE,) or state.dtype != np.float64 or not state.flags.c_contiguous:
         raise ValueError(f"state must be a contiguous float64 array of shape ({NSTATE},), got {state.shape}")
     lib = lib or load_c_loop()
     counts = np.zeros(2, np.int64)
     pcoef = np.ascontiguousarray(pcoef, dtype=np.float64)
-    lib.plant_step(cbuild.ptr(state), cbuild.ptr(pcoef), duty1, dir1, duty2, dir2, int(bool(enable)),
+    lib.plant_step(cbuild.ptr(state), cbuild.ptr(pcoef), duty1, dir1, duty2, dir2, int(drive),
                    cbuild.ptr(counts))
     return counts
 

@@ -31,9 +31,21 @@ Controller step signature (what a controller factory ``make_step(A)`` must retur
 :data:`FAULT_NONFINITE` = 4: a non-finite reference, feed-forward or controller output), ``SYS_MISS``
 consecutive periods without a sample, ``SYS_OVERRUN`` (always 0: the twin has no timing model),
 ``SYS_CLEAR`` clear request for the next call, ``SYS_C1, SYS_C2`` last valid signed counts (held while
-samples are missing), ``SYS_CLEAR_REFUSED`` clear requests refused since power-up.
+samples are missing), ``SYS_CLEAR_REFUSED`` clear requests refused since power-up, ``SYS_SAFE`` the driver
+state of the safe state (a configuration register set at power-up by :func:`new_sys_state`:
+:data:`hardware.driver.DRIVE_BRAKE` by default, or ``DRIVE_COAST``).
 
-Fault clear. In the safe state the ISR writes 0 V (cmp 0, dir 0) until :func:`request_fault_clear`. The
+Outputs. ``pwm_out`` (int64[:data:`N_PWM`]) = ``(cmp1, dir1, cmp2, dir2, drive)``: the ePWM compare values,
+the direction pins and the driver state lines (:mod:`hardware.driver`: ``DRIVE_ON`` while running, the
+``SYS_SAFE`` state while latched). ``dbg`` (float32[:data:`N_DBG`]) = ``(q_des1, q_des2, q_meas1, q_meas2,
+v1, v2, fault_flags, state)``.
+
+Safe state. Latched, the ISR writes 0 V (cmp 0, dir 0) and puts the driver in ``SYS_SAFE``. Braking (both
+low-side switches on) shorts the armatures, so the back-emf brakes each motor in proportion to its speed and
+the arm, which moves in the vertical plane, sinks slowly instead of falling; coasting (bridge off) lets the
+links fall freely under gravity.
+
+Fault clear. The safe state holds until :func:`request_fault_clear`. The
 next call consumes the request and applies it only if the inputs of that period are valid: an encoder
 sample arrived (``rx_ok``), both counts are in range, and the reference and feed-forward are finite (no
 fault of this period so far). Then the fault flags are reset, the controller state is zeroed and the
@@ -54,28 +66,38 @@ from firmware.arith import Arith
 from firmware.kernel import closure_kernel, kernel
 from firmware.model import MODEL, feedforward
 from firmware.trajectory import reference
+from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_BRAKE, DRIVE_COAST, DRIVE_ON, safe_drive
 
 (REF_Q1, REF_Q2, REF_QD1, REF_QD2, REF_QDD1, REF_QDD2, REF_FF1, REF_FF2, REF_TAU1, REF_TAU2,
  QM_Q1, QM_Q2, OUT_V1, OUT_V2) = range(14)
 N_REF = 10
 N_ISR = 14
 
-SYS_K, SYS_STATE, SYS_FAULT, SYS_MISS, SYS_OVERRUN, SYS_CLEAR, SYS_C1, SYS_C2, SYS_CLEAR_REFUSED = range(9)
-N_SYS = 9
+(SYS_K, SYS_STATE, SYS_FAULT, SYS_MISS, SYS_OVERRUN, SYS_CLEAR, SYS_C1, SYS_C2, SYS_CLEAR_REFUSED,
+ SYS_SAFE) = range(10)
+N_SYS = 10
 STATE_RUN = 1
 STATE_FAULT = 2
 FAULT_WATCHDOG = 1
 FAULT_RANGE = 2
 FAULT_NONFINITE = 4
 WATCHDOG_TICKS = 20
-N_PWM = 4
+N_PWM = 5
+PWM_CMP1, PWM_DIR1, PWM_CMP2, PWM_DIR2, PWM_DRIVE = range(N_PWM)
 N_DBG = 8
 
 
-def new_sys_state() -> np.ndarray:
-    """Power-up system state: tick 0, running, no fault, counts 0."""
+def new_sys_state(safe_state: str = DEFAULT_SAFE_STATE) -> np.ndarray:
+    """Power-up system state: tick 0, running, no fault, counts 0, the safe state's driver state.
+
+    Parameters
+    ----------
+    safe_state : {"brake", "coast"}
+        What the latched safe state does with the bridge (default brake: see the module docstring).
+    """
     s = np.zeros(N_SYS, dtype=np.int64)
     s[SYS_STATE] = STATE_RUN
+    s[SYS_SAFE] = safe_drive(safe_state)
     return s
 
 
@@ -192,15 +214,18 @@ def make_isr(make_step, A: Arith, n_ctrl: int, model: np.ndarray = MODEL):
         if new_fault != 0:
             sys_state[SYS_STATE] = STATE_FAULT
             sys_state[SYS_FAULT] = sys_state[SYS_FAULT] | new_fault
+        drive = DRIVE_ON
         if sys_state[SYS_STATE] == STATE_FAULT:
             v1 = zero
             v2 = zero
+            drive = DRIVE_BRAKE if sys_state[SYS_SAFE] != DRIVE_COAST else DRIVE_COAST
         cmp1, dir1 = volts_to_pwm(v1)
         cmp2, dir2 = volts_to_pwm(v2)
-        pwm_out[0] = cmp1
-        pwm_out[1] = dir1
-        pwm_out[2] = cmp2
-        pwm_out[3] = dir2
+        pwm_out[PWM_CMP1] = cmp1
+        pwm_out[PWM_DIR1] = dir1
+        pwm_out[PWM_CMP2] = cmp2
+        pwm_out[PWM_DIR2] = dir2
+        pwm_out[PWM_DRIVE] = drive
         dbg[0] = rq1
         dbg[1] = rq2
         dbg[2] = qm1

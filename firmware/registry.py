@@ -14,6 +14,7 @@ given or default, so a firmware says exactly how it was built (gains files, head
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -25,6 +26,7 @@ from firmware import arith as _arith
 from firmware import isr as _isr
 from firmware import peripherals
 from firmware.ctrlparts import Option, check_options
+from hardware.driver import DEFAULT_SAFE_STATE, safe_drive
 
 
 @dataclass(frozen=True)
@@ -97,13 +99,19 @@ class Firmware:
     _encode: Callable[[np.ndarray], np.ndarray] = field(repr=False)
     options: dict[str, Any] = field(default_factory=dict)  # every option of the controller, resolved
     encoded_layout: tuple[tuple[str, int], ...] = ()  # (name, Q) of each entry of encode_gains' array
+    safe_state: str = DEFAULT_SAFE_STATE  # the driver state of the latched safe state: "brake" or "coast"
 
     def new_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Power-up ``(sys_state int64[N_SYS], ctrl_state dtype[N_ISR + n_ctrl])``."""
-        return _isr.new_sys_state(), np.zeros(_isr.N_ISR + self.n_ctrl, dtype=self.dtype)
+        """Power-up ``(sys_state int64[N_SYS], ctrl_state dtype[N_ISR + n_ctrl])``, with ``safe_state``."""
+        return _isr.new_sys_state(self.safe_state), np.zeros(_isr.N_ISR + self.n_ctrl, dtype=self.dtype)
+
+    def with_safe_state(self, safe_state: str) -> Firmware:
+        """The same image configured for another safe state (``"brake"`` or ``"coast"``; ValueError else)."""
+        safe_drive(safe_state)
+        return dataclasses.replace(self, safe_state=safe_state)
 
     def new_outputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """Preallocated ``(pwm_out int64[4], dbg float32[8])``."""
+        """Preallocated ``(pwm_out int64[N_PWM], dbg float32[N_DBG])`` (layouts in :mod:`firmware.isr`)."""
         return np.zeros(_isr.N_PWM, dtype=np.int64), np.zeros(_isr.N_DBG, dtype=np.float32)
 
     def encode_gains(self, values_si: np.ndarray) -> np.ndarray:

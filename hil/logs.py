@@ -67,7 +67,7 @@ def trajectory(path: str | Path, params: PlantParams | None = None) -> dict[str,
     -------
     dict
         ``t_enc`` (s), ``counts`` (N, 2) int64 (24-bit values extended), ``q`` (N, 2) joint angles seen
-        through the encoders (rad), ``t_pwm`` and ``pwm`` (M, 5): Cmp1, Dir1, Cmp2, Dir2, Enable.
+        through the encoders (rad), ``t_pwm`` and ``pwm`` (M, 5): Cmp1, Dir1, Cmp2, Dir2, Drive.
     """
     params = params or PlantParams.default()
     scale = [1.0 / c for c in params.encoders.counts_per_link_rad(params.ratios)]
@@ -80,7 +80,7 @@ def trajectory(path: str | Path, params: PlantParams | None = None) -> dict[str,
             counts.append((c1, c2))
         elif name == "PWM":
             t_pwm.append(t)
-            pwm.append((v["Cmp1"], v["Dir1"], v["Cmp2"], v["Dir2"], v["Enable"]))
+            pwm.append((v["Cmp1"], v["Dir1"], v["Cmp2"], v["Dir2"], v["Drive"]))
     counts_a = np.array(counts, np.int64).reshape(-1, 2)
     return {"t_enc": np.array(t_enc), "counts": counts_a, "q": counts_a * np.array(scale),
             "t_pwm": np.array(t_pwm), "pwm": np.array(pwm, np.int64).reshape(-1, 5)}

@@ -3,7 +3,7 @@
 Order of one control period ``k`` (the same order the CAN transport keeps, so both give identical bits)::
 
     counts(k)  = encoder counts the plant produced at the end of period k-1 (0 at power-up)
-    pwm(k)     = firmware ISR(counts(k))            compare value + direction per motor
+    pwm(k)     = firmware ISR(counts(k))            compare value + direction per motor, driver state
     plant step over period k with duty = cmp / TBPRD  -> counts(k+1)
 
 The tracking error of period ``k`` is, as in the study, the desired joint angle the ISR used in period ``k``
@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from firmware import peripherals
-from firmware.isr import SYS_FAULT
+from firmware.isr import N_DBG, N_PWM, PWM_DRIVE
 from firmware.kernel import closure_kernel
 from firmware.registry import Firmware
 from plant.robot import (
@@ -84,6 +84,11 @@ class EarlyStop:
                 raise ValueError(f"EarlyStop.{name} = {value!r}: must be finite and > 0")
 
 
+AFTER_LATCH_S = 1.0
+"""Window of :meth:`Trace.after_latch_travel` (s): the first second after a latch, as the fault audit
+measured the fall of a coasting arm (172 deg of link 1)."""
+
+
 @dataclass
 class Trace:
     """Everything one direct run records, one row per control period.
@@ -124,6 +129,23 @@ class Trace:
         """Tracking error of the true link angles, q_des - q_true (rad), shape (N, 2)."""
         return self.q_des - self.q_true
 
+    def after_latch_travel(self, seconds: float = AFTER_LATCH_S) -> np.ndarray | None:
+        """How far each link moved after the first latched fault: ``max |q_true(t) - q_true(t_latch)|``
+        over ``t_latch <= t <= t_latch + seconds`` (rad, shape (2,)), or None when no fault latched.
+
+        ``t_latch`` is the first period whose fault flags are set. The window ends early with the trace;
+        absolute excursion rather than path length, since what matters is where the arm went.
+        """
+        if not (math.isfinite(seconds) and seconds > 0):
+            raise ValueError(f"seconds = {seconds!r}: must be a finite number > 0 s")
+        latched = np.flatnonzero(self.fault != 0)
+        if latched.size == 0:
+            return None
+        k = int(latched[0])
+        dt = float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1e-3
+        window = self.q_true[k: k + int(round(seconds / dt)) + 1]
+        return np.max(np.abs(window - self.q_true[k]), axis=0)
+
 
 @cache
 def _make_tick(isr, step):
@@ -137,9 +159,8 @@ def _make_tick(isr, step):
         rec[R_C2] = counts[1]
         # eQEP position counters are 32-bit and wrap.
         isr(sys_state, ctrl_state, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, True, pwm, dbg)
-        # A latched fault also drops the driver-enable line (the CAN PWM frame's Enable bit): bridge off.
-        enable = sys_state[SYS_FAULT] == 0
-        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], enable, counts)
+        # The ISR's driver-state lines (the CAN PWM frame's Drive signal): drive, or the latched safe state.
+        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], pwm[PWM_DRIVE], counts)
         rec[R_QD1] = dbg[0]
         rec[R_QD2] = dbg[1]
         rec[R_QM1] = dbg[2]
@@ -163,8 +184,8 @@ def _make_run(isr, step):
         ``cost_out`` has three entries, [1] and [2] receive MRSE and MAE.
         """
         counts = np.zeros(2, np.int64)
-        pwm = np.zeros(4, np.int64)
-        dbg = np.zeros(8, np.float32)
+        pwm = np.zeros(N_PWM, np.int64)
+        dbg = np.zeros(N_DBG, np.float32)
         rec = np.zeros(N_RECORD, np.float64)
         max_err, max_sat_ticks, v_lim, kind = limits[0], limits[1], limits[2], limits[3]
         sat1 = 0

@@ -20,7 +20,8 @@ PWM compare value above TBPRD (``compare``), the firmware a CLEAR_FAULT key othe
 When no valid ENCODER frame arrived in a period, the firmware ISR runs with ``rx_ok=False`` and the last
 counts (its watchdog latches the safe state after too many such periods, see ``firmware.isr``); when no
 valid PWM frame arrived, the plant holds the last command, and after ``cmd_timeout_ticks`` periods
-without one it disables the driver (bridge off) until commands come back.
+without one its driver enters its own safe state (``safe_state``: brake by default, as the firmware's; see
+:mod:`hardware.driver`) until commands come back.
 """
 
 from __future__ import annotations
@@ -32,10 +33,24 @@ from collections.abc import Callable
 import can
 import numpy as np
 
-from firmware.isr import SYS_CLEAR_REFUSED, request_fault_clear, status
+from firmware.isr import (
+    N_DBG,
+    N_PWM,
+    PWM_CMP1,
+    PWM_CMP2,
+    PWM_DIR1,
+    PWM_DIR2,
+    PWM_DRIVE,
+    STATE_FAULT,
+    SYS_CLEAR_REFUSED,
+    WATCHDOG_TICKS,
+    request_fault_clear,
+    status,
+)
 from firmware.model import NOMINAL
 from firmware.peripherals import ENCODER_PLACE, GEAR, RAD_PER_COUNT, V_SUPPLY
 from firmware.registry import Firmware
+from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_COAST, DRIVE_NAMES, safe_drive
 from hil.faults import SensorFaults
 from hil.protocol import (
     CLEAR_FAULT_ID,
@@ -154,8 +169,7 @@ class FirmwareNode:
         self.isr = fw.isr
         self.gains = fw.encode_gains(fw.default_gains if gains is None else np.asarray(gains, np.float64))
         self.sys_state, self.ctrl_state = fw.new_state()
-        self.pwm = np.zeros(4, np.int64)
-        self.dbg = np.zeros(8, np.float32)
+        self.pwm, self.dbg = fw.new_outputs()
         self.jump_limit = encoder_jump_limits(dt)
         self.rx = Receiver(db, accept=("ENCODER", "CLEAR_FAULT"), ignore=("PWM", "STATUS"), tick_s=dt,
                            validators={"ENCODER": self._plausible, "CLEAR_FAULT": _clear_key})
@@ -170,17 +184,28 @@ class FirmwareNode:
         self.events: list[dict] = []
         self._last_status: tuple[int, int, int] | None = None
         self._pending: can.Message | None = None
-        self.record_dbg = np.zeros((n_record, 8), np.float32)
-        self.record_pwm = np.zeros((n_record, 4), np.int64)
+        self.record_dbg = np.zeros((n_record, N_DBG), np.float32)
+        self.record_pwm = np.zeros((n_record, N_PWM), np.int64)
         self.ticks = 0
         # Compile the ISR for these argument types now, on scratch state: a first-call JIT inside the
         # loop would stall it for seconds (minutes in an emulated VM) and the peer would time out.
-        self.isr(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, 0, 0, True, np.zeros(4, np.int64),
-                 np.zeros(8, np.float32))
+        self.isr(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, 0, 0, True, *fw.new_outputs())
 
     def clear_summary(self) -> dict[str, int]:
         """CLEAR_FAULT requests received and refused by the ISR (inputs not yet valid again)."""
         return {"clear_requests": self.clears, "clears_refused": int(self.sys_state[SYS_CLEAR_REFUSED])}
+
+    def enter_safe_state(self, k: int) -> int:
+        """The plant is gone: run the ISR without samples from period ``k`` on, without waiting, until its
+        watchdog latches (each period's PWM frame is still sent: the last ones command the safe state).
+
+        Returns the number of periods run in all (``k`` + the extra ones).
+        """
+        for i in range(WATCHDOG_TICKS + 1):
+            if status(self.sys_state)[0] == STATE_FAULT:
+                return k + i
+            self.step(k + i, 0.0)
+        return k + WATCHDOG_TICKS + 1
 
     def _plausible(self, values: dict[str, int], periods: int) -> str | None:
         """Receiver validator: ``implausible`` when a count moved further than a motor can in ``periods``."""
@@ -249,8 +274,9 @@ class FirmwareNode:
         faulted = st[1] != 0
         # Unsynchronised, the PWM frame echoes the counter of the ENCODER frame it answers.
         counter = values["Counter"] if ok and not sync else k
-        self.bus.send(self.tx_pwm.encode(counter=counter, Cmp1=int(pwm[0]), Dir1=int(pwm[1]),
-                                         Cmp2=int(pwm[2]), Dir2=int(pwm[3]), Enable=0 if faulted else 1))
+        self.bus.send(self.tx_pwm.encode(counter=counter, Cmp1=int(pwm[PWM_CMP1]), Dir1=int(pwm[PWM_DIR1]),
+                                         Cmp2=int(pwm[PWM_CMP2]), Dir2=int(pwm[PWM_DIR2]),
+                                         Drive=int(pwm[PWM_DRIVE])))
         self.sent["PWM"] += 1
         last = self._last_status
         if last is None or st[:2] != last[:2] or k % self.status_period == 0:
@@ -267,7 +293,7 @@ class FirmwareNode:
 
 
 class PlantNode:
-    """The arm and its drivers: ENCODER frames out, PWM frames in, driver disabled on command timeout.
+    """The arm and its drivers: ENCODER frames out, PWM frames in, the driver's safe state on command timeout.
 
     Parameters
     ----------
@@ -280,13 +306,16 @@ class PlantNode:
     n_record : int
         Periods to record (true joint angles and counts per period).
     cmd_timeout_ticks : int
-        Periods without a valid PWM frame before the driver is disabled.
+        Periods without a valid PWM frame before the driver enters its safe state.
     sensor_faults : SensorFaults, optional
         Encoder faults applied before sending.
+    safe_state : {"brake", "coast"}
+        The driver's state on command timeout (and before the first command), default brake.
     """
 
     def __init__(self, bus: can.BusABC, params: PlantParams, tbprd: int, n_record: int = 0,
-                 cmd_timeout_ticks: int = 20, sensor_faults: SensorFaults | None = None) -> None:
+                 cmd_timeout_ticks: int = 20, sensor_faults: SensorFaults | None = None,
+                 safe_state: str = DEFAULT_SAFE_STATE) -> None:
         if not (isinstance(tbprd, int | np.integer) and 1 <= tbprd <= 0xFFFF):
             raise ValueError(f"tbprd = {tbprd!r}: must be an integer in 1..65535")
         if not (isinstance(cmd_timeout_ticks, int) and cmd_timeout_ticks >= 1):
@@ -299,13 +328,14 @@ class PlantNode:
         self.pcoef = pack(params)
         self.counts = np.zeros(2, np.int64)
         self.rx = Receiver(db, accept=("PWM", "STATUS"), ignore=("ENCODER", "CLEAR_FAULT"), tick_s=self.dt,
-                           validators={"PWM": self._compare_in_range})
+                           validators={"PWM": self._pwm_valid})
         self.tx_enc = FrameCodec(db.get_message_by_frame_id(ENCODER_ID))
         self.sensor_faults = sensor_faults
         self.cmd_timeout = cmd_timeout_ticks
         self.duty1 = self.duty2 = 0.0
         self.dir1 = self.dir2 = 0
-        self.enable = False  # no command yet
+        self.safe_drive = safe_drive(safe_state)
+        self.drive = self.safe_drive  # no command yet
         self.last_cmd_tick = -1
         self.timed_out = False
         self.sent = {"ENCODER": 0}
@@ -313,14 +343,27 @@ class PlantNode:
         self.status_log: list[tuple[int, int, int, int]] = []  # (tick, state, fault_flags, overruns)
         self.record_q = np.zeros((n_record, 2), np.float64)
         self.record_counts = np.zeros((n_record, 2), np.int64)
-        self.record_enable = np.zeros(n_record, np.bool_)
+        self.record_drive = np.zeros(n_record, np.int64)
         self._k = 0
         # Compile plant_step for these argument types now, on scratch state (see FirmwareNode).
-        plant_step(self.state.copy(), self.pcoef, 0.0, 0, 0.0, 0, False, np.zeros(2, np.int64))
+        plant_step(self.state.copy(), self.pcoef, 0.0, 0, 0.0, 0, DRIVE_COAST, np.zeros(2, np.int64))
 
-    def _compare_in_range(self, values: dict[str, int], periods: int) -> str | None:
-        """Receiver validator: ``compare`` when a PWM compare value exceeds TBPRD (a duty above 1)."""
-        return "compare" if values["Cmp1"] > self.tbprd or values["Cmp2"] > self.tbprd else None
+    def enter_safe_state(self, k: int) -> int:
+        """The firmware is gone: the driver enters its safe state now, as on its own command timeout.
+
+        Returns ``k`` (no period is run).
+        """
+        if not self.timed_out:
+            self.timed_out = True
+            self.events.append({"t": k * self.dt, "tick": k, "event": "peer_lost"})
+        return k
+
+    def _pwm_valid(self, values: dict[str, int], periods: int) -> str | None:
+        """Receiver validator: ``compare`` when a PWM compare value exceeds TBPRD (a duty above 1),
+        ``drive`` when the driver state is not one the driver has."""
+        if values["Cmp1"] > self.tbprd or values["Cmp2"] > self.tbprd:
+            return "compare"
+        return None if values["Drive"] in DRIVE_NAMES else "drive"
 
     def _on_other(self, fid: int, values: dict) -> None:
         if fid == STATUS_ID:
@@ -356,7 +399,7 @@ class PlantNode:
             self.duty1 = values["Cmp1"] * self.inv_tbprd
             self.duty2 = values["Cmp2"] * self.inv_tbprd
             self.dir1, self.dir2 = values["Dir1"], values["Dir2"]
-            self.enable = values["Enable"] == 1
+            self.drive = values["Drive"]
             self.last_cmd_tick = k
             if self.timed_out:
                 self.timed_out = False
@@ -364,8 +407,8 @@ class PlantNode:
         elif not self.timed_out and k - self.last_cmd_tick > self.cmd_timeout:
             self.timed_out = True
             self.events.append({"t": k * self.dt, "tick": k, "event": "command_timeout"})
-        enable = self.enable and not self.timed_out
-        if k < self.record_enable.shape[0]:
-            self.record_enable[k] = enable
-        plant_step(self.state, self.pcoef, self.duty1, self.dir1, self.duty2, self.dir2, enable, self.counts)
+        drive = self.safe_drive if self.timed_out else self.drive
+        if k < self.record_drive.shape[0]:
+            self.record_drive[k] = drive
+        plant_step(self.state, self.pcoef, self.duty1, self.dir1, self.duty2, self.dir2, drive, self.counts)
         return values is not None

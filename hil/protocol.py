@@ -44,12 +44,13 @@ _HALF = 1 << (COUNT_BITS - 1)
 _MASK = (1 << COUNT_BITS) - 1
 
 REASONS = ("unknown_id", "format", "dlc", "checksum", "repeated", "late", "stale", "nonfinite", "range",
-           "compare", "key", "implausible")
+           "compare", "drive", "key", "implausible")
 """Why a frame was rejected: identifier not in the DBC (or not for this node), not a classic 11-bit data
 frame, wrong DLC, bad checksum, repeated counter (duplicate), counter not of the current period (late),
 counter older than the last accepted one (stale), non-finite decoded value, value out of its DBC range;
 then the nodes' content checks (:data:`Validator`): a PWM compare value above the plant's TBPRD (compare),
-a CLEAR_FAULT key that is not :data:`CLEAR_KEY` (key), an encoder jump no motor can make in the elapsed
+a PWM driver state that is not one of :mod:`hardware.driver`'s (drive), a CLEAR_FAULT key that is not
+:data:`CLEAR_KEY` (key), an encoder jump no motor can make in the elapsed
 periods (implausible)."""
 
 Validator = Callable[[dict[str, int], int], str | None]

@@ -7,15 +7,20 @@ Conventions. All joint-side quantities are on the link side of the gear. A motor
 ``theta_m`` moves the gear output by ``theta_m / n``; the rotor's inertia and viscous friction appear at the
 joint as ``n^2 J_m`` and ``n^2 B_m``, its torque as ``n K_m i`` and its back-emf as ``K_b n qdot``.
 
-PWM driver. An average-value H-bridge with sign-magnitude control: enabled, it applies
+PWM driver. An average-value H-bridge with sign-magnitude control in one of three states
+(:mod:`hardware.driver`, the ``drive`` argument of the kernels). Driving (``DRIVE_ON``), it applies
 ``V_a = (2 dir - 1) * clip(duty, 0, 1) * V_supply`` (so the armature voltage saturates at +-V_supply, 24 V).
-The PWM frequency is assumed well above 1/tau_e, i.e. continuous conduction. Disabled (bridge off), no
-switch conducts and only the free-wheel diodes can: they clamp the armature terminals to the rails, so
-``V_a = clip(E, -V_supply, V_supply)`` with ``E`` the back-emf. Below the rails this is an open circuit:
-the current decays to 0 (modelled with the armature's own L/R time constant, < 0.2 ms; the real diode
-decay against the bus is faster still) and then stays exactly 0, so the motor neither drives nor brakes.
-Above the rails (|K_b omega_m| > V_supply, e.g. a fast fall) the motor regenerates into the bus and brakes.
-The driver's current limit (``MotorParams.I_limit``) is applied by :mod:`plant.robot`.
+The PWM frequency is assumed well above 1/tau_e, i.e. continuous conduction. Coasting (``DRIVE_COAST``,
+bridge off), no switch conducts and only the free-wheel diodes can: they clamp the armature terminals to the
+rails, so ``V_a = clip(E, -V_supply, V_supply)`` with ``E`` the back-emf. Below the rails this is an open
+circuit: the current decays to 0 (modelled with the armature's own L/R time constant, < 0.2 ms; the real
+diode decay against the bus is faster still) and then stays exactly 0, so the motor neither drives nor
+brakes. Above the rails (|K_b omega_m| > V_supply, e.g. a fast fall) the motor regenerates into the bus and
+brakes. Braking (``DRIVE_BRAKE``, both low-side switches on), the armature is shorted: ``V_a = 0`` and the
+back-emf drives ``-E / R_a`` through the winding, a torque opposing the motion in proportion to its speed.
+The driver's current limit (``MotorParams.I_limit``) is applied by :mod:`plant.robot` while driving only (a
+chopper acts on the drive pulses; shorted by the low-side switches, the current is not chopped). A
+``drive`` of True / False is read as DRIVE_ON / DRIVE_COAST (the values 1 and 0).
 
 Gear mesh losses (``GearParams.eta1``, ``eta2``). A gearhead's data-sheet efficiency is a Coulomb friction
 between the teeth that grows with the torque they carry (the constant-efficiency model of Simscape
@@ -68,7 +73,7 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
-from hardware import ENCODER_PLACES, EncoderSpec, default_encoders
+from hardware import DRIVE_BRAKE, DRIVE_COAST, DRIVE_NAMES, ENCODER_PLACES, EncoderSpec, default_encoders
 
 __all__ = [
     "GearParams",
@@ -326,10 +331,12 @@ def k_backlash(delta: float, ddelta: float, half_width: float, k: float, c: floa
 
 
 @numba.njit(cache=True)
-def k_armature_voltage(duty: float, direction: int, enable: bool, emf: float, v_supply: float) -> float:
-    """H-bridge output voltage: PWM average when enabled, diode clamp of the back-emf when disabled."""
-    if not enable:
+def k_armature_voltage(duty: float, direction: int, drive: int, emf: float, v_supply: float) -> float:
+    """H-bridge output voltage: PWM average driving, diode clamp of the back-emf coasting, 0 braking."""
+    if drive == DRIVE_COAST:
         return min(max(emf, -v_supply), v_supply)
+    if drive == DRIVE_BRAKE:
+        return 0.0
     d = min(max(duty, 0.0), 1.0)
     return d * v_supply if direction != 0 else -d * v_supply
 
@@ -359,11 +366,13 @@ def backlash_torque(delta: float, ddelta: float, p: BacklashParams) -> float:
     return float(k_backlash(delta, ddelta, 0.5 * p.width, p.stiffness, p.damping))
 
 
-def armature_voltage(duty: float, direction: int, enable: bool, emf: float, v_supply: float) -> float:
-    """Armature voltage [V] from the PWM driver (see the module docstring)."""
+def armature_voltage(duty: float, direction: int, drive: int, emf: float, v_supply: float) -> float:
+    """Armature voltage [V] from the PWM driver in state ``drive`` (see the module docstring)."""
     if direction not in (0, 1):
         raise ValueError(f"direction = {direction!r} is outside the allowed set {{0, 1}}")
-    return float(k_armature_voltage(float(duty), int(direction), bool(enable), float(emf), float(v_supply)))
+    if int(drive) not in DRIVE_NAMES:
+        raise ValueError(f"drive = {drive!r} is outside the allowed set {sorted(DRIVE_NAMES)}")
+    return float(k_armature_voltage(float(duty), int(direction), int(drive), float(emf), float(v_supply)))
 
 
 def encoder_counts(angle: float, lines: int) -> int:

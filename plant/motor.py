@@ -61,7 +61,7 @@ class MotorParams:
         Supply (H-bridge bus) voltage [V]; the armature voltage saturates at +-V_supply.
     I_limit : float
         Driver current limit [A] (a chopper / cycle-by-cycle limit in the H-bridge); 0 or inf = none.
-        While the bridge is enabled it holds the average armature voltage within ``E +- R_a I_limit``
+        While the bridge drives it holds the average armature voltage within ``E +- R_a I_limit``
         (E the back-emf), so the current settles at most at ``I_limit`` (see :mod:`plant.robot`).
     """
 

@@ -1,6 +1,7 @@
 r"""The whole plant as one fixed-step kernel: two PWM-driven DC motors, gears with backlash, the 2-DOF arm.
 
-Inputs per control period ``dt`` (1 ms): PWM duty and direction per motor and the driver enable.
+Inputs per control period ``dt`` (1 ms): PWM duty and direction per motor and the driver state (drive,
+coast or brake, :mod:`hardware.driver`).
 Output: the x4 quadrature counts of both encoders, each on the shaft :mod:`hardware` places it on (joint 1
 on the link, joint 2 on motor 2 by default). See docs/contracts.md ("Plant").
 
@@ -29,14 +30,15 @@ other), so the loss never injects energy.
 Driver current limit (``MotorParams.I_limit``). A chopper driver ends each PWM pulse once the current
 reaches its limit; averaged over the PWM period, it holds the armature voltage within ``E +- R_a I_limit``
 so that the current's steady value ``(V_a - E)/R_a`` stays within the limit. Per sub-step, when the bridge
-is enabled and the commanded ``V_a`` lies outside that band (at the sub-step's starting back-emf ``E0``),
+is driving and the commanded ``V_a`` lies outside that band (at the sub-step's starting back-emf ``E0``),
 the bridge applies the band's edge instead and tracks ``E`` through the sub-step: the current then relaxes
 exactly (ZOH) towards ``+-I_limit``, ``i1 = a1 i0 + (1 - a1) (+-I_limit)``, its mean is
 ``c i0 + (1 - c) (+-I_limit)`` and the motor torque no longer depends on the rotor rate (no back-emf
 damping, no lag correction). The current approaches the limit with the armature's own time constant
 (<= 0.17 ms) rather than the chopper's faster rise. The band's edge is itself clipped to the rails: beyond
 them (|E| > V_supply + R_a I_limit) the bridge cannot hold the current and it exceeds the limit, as it would
-on a real bridge. A disabled bridge is not limited (its diodes conduct whatever the current). The state
+on a real bridge. A coasting bridge is not limited (its diodes conduct whatever the current), nor a braking
+one (its low-side switches stay on). The state
 counts the control periods in which each limit acted (``S_ILIM1``, ``S_ILIM2``) and keeps each motor's peak
 |current| since power-up (``S_IPK1``, ``S_IPK2``).
 
@@ -102,6 +104,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from hardware import DRIVE_COAST, DRIVE_NAMES, DRIVE_ON
 from plant.arm import (
     ARM_I1,
     ARM_I2,
@@ -421,19 +424,19 @@ def initial_state(params: PlantParams, q0: tuple[float, float] = (0.0, 0.0)) -> 
 
 @numba.njit(cache=True, inline="always")  # inlined in numba IR: ~15 % faster step
 def _motor_torque_coefs(pc: np.ndarray, o: int, i0: float, v: float, duty: float, direction: int,
-                        enable: bool) -> tuple[float, float, float, float, bool, float]:
+                        drive: int) -> tuple[float, float, float, float, bool, float]:
     """Per sub-step affine motor torque ``A - D v``, effective rotor inertia, armature voltage, open flag,
     and the current limit in force (+1 / -1: the current relaxes to +-I_limit; 0: not limited)."""
     emf = pc[o + M_KBN] * v
     vs = pc[o + M_VS]
-    va = k_armature_voltage(duty, direction, enable, emf, vs)
+    va = k_armature_voltage(duty, direction, drive, emf, vs)
     c = pc[o + M_CAVG]
-    if (not enable) and abs(emf) <= vs:
+    if drive == DRIVE_COAST and abs(emf) <= vs:
         # bridge off below the rails: open circuit, the current only decays
         return pc[o + M_KMN] * c * i0, pc[o + M_B], pc[o + M_J], va, True, 0.0
     kmn = pc[o + M_KMN]
     vlim = pc[o + I_VLIM]
-    if enable and vlim > 0.0:
+    if drive == DRIVE_ON and vlim > 0.0:
         # chopper limit: V_a held within E +- R_a I_limit, itself within the rails
         lim = 0.0
         if va > emf + vlim:
@@ -587,7 +590,7 @@ def _acc(pc: np.ndarray, q1: float, q2: float, w1: float, w2: float, d1: float, 
 
 @numba.njit(cache=True)
 def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, duty2: float, dir2: int,
-               enable: bool, counts_out: np.ndarray) -> None:
+               drive: int, counts_out: np.ndarray) -> None:
     """Advance the plant by one control period ``dt`` and write both encoder counts.
 
     Parameters
@@ -600,8 +603,9 @@ def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, du
         PWM duty in [0, 1] (clipped).
     dir1, dir2 : int
         1 = positive armature voltage, 0 = negative.
-    enable : bool
-        False = driver disabled (bridge off, see :mod:`plant.drivetrain`).
+    drive : int
+        Driver state (:mod:`hardware.driver`): 1 = DRIVE_ON (PWM), 0 = DRIVE_COAST (bridge off),
+        2 = DRIVE_BRAKE (armature shorted), see :mod:`plant.drivetrain`; True / False mean 1 / 0.
     counts_out : ndarray of int64, shape (>= 2,)
         Receives the x4 quadrature counts of encoder 1 and encoder 2 (unbounded), each of the angle of
         the shaft it sits on: the link angle since power-up or the rotor angle.
@@ -618,8 +622,8 @@ def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, du
     hit2 = False
     for _ in range(int(pcoef[P_NSUB])):
         r1, r2 = w1 + v1, w2 + v2  # rotor rates (link side) at the start of the sub-step
-        ta1, td1, tj1, va1, open1, lim1 = _motor_torque_coefs(pcoef, o1, i1, r1, duty1, dir1, enable)
-        ta2, td2, tj2, va2, open2, lim2 = _motor_torque_coefs(pcoef, o2, i2, r2, duty2, dir2, enable)
+        ta1, td1, tj1, va1, open1, lim1 = _motor_torque_coefs(pcoef, o1, i1, r1, duty1, dir1, drive)
+        ta2, td2, tj2, va2, open2, lim2 = _motor_torque_coefs(pcoef, o2, i2, r2, duty2, dir2, drive)
         hit1 = hit1 or lim1 != 0.0
         hit2 = hit2 or lim2 != 0.0
         # RK4 stage 1..4 on (q, delta) with rates (w, v) and accelerations (a, e)
@@ -645,8 +649,8 @@ def plant_step(state: np.ndarray, pcoef: np.ndarray, duty1: float, dir1: int, du
         w2 += h6 * (ka2 + 2.0 * kb2 + 2.0 * kc2 + kd2)
         v1 += h6 * (ke1 + 2.0 * kf1 + 2.0 * kg1 + kh1)
         v2 += h6 * (ke2 + 2.0 * kf2 + 2.0 * kg2 + kh2)
-        i1 = _current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1, not enable, lim1)
-        i2 = _current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2, not enable, lim2)
+        i1 = _current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1, drive == DRIVE_COAST, lim1)
+        i2 = _current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2, drive == DRIVE_COAST, lim2)
         pk1 = max(pk1, abs(i1))
         pk2 = max(pk2, abs(i2))
     state[S_Q1], state[S_Q2], state[S_QD1], state[S_QD2] = q1, q2, w1, w2
@@ -708,14 +712,19 @@ class Robot:
         self.state = initial_state(self.params, q0)
         self.counts = np.zeros(2, dtype=np.int64)
 
-    def step(self, voltage_cmd: tuple[float, float] | np.ndarray, enable: bool = True) -> np.ndarray:
-        """Apply armature voltages [V] (saturated at +-V_supply) for one period; return the two counts."""
+    def step(self, voltage_cmd: tuple[float, float] | np.ndarray, drive: int = DRIVE_ON) -> np.ndarray:
+        """Apply armature voltages [V] (saturated at +-V_supply) for one period; return the two counts.
+
+        ``drive``: the driver state (:mod:`hardware.driver`; True / False mean drive / coast).
+        """
+        if int(drive) not in DRIVE_NAMES:
+            raise ValueError(f"drive = {drive!r} is outside the allowed set {sorted(DRIVE_NAMES)}")
         v = np.asarray(voltage_cmd, dtype=np.float64)
         if v.shape != (2,) or not np.all(np.isfinite(v)):
             raise ValueError(f"voltage_cmd = {voltage_cmd!r} must be two finite voltages")
         vs = (self.params.motors[0].V_supply, self.params.motors[1].V_supply)
         duty = [min(abs(v[j]), vs[j]) / vs[j] for j in range(2)]
-        plant_step(self.state, self.pcoef, duty[0], int(v[0] >= 0.0), duty[1], int(v[1] >= 0.0), bool(enable),
+        plant_step(self.state, self.pcoef, duty[0], int(v[0] >= 0.0), duty[1], int(v[1] >= 0.0), int(drive),
                    self.counts)
         return self.counts.copy()
 

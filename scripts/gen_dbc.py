@@ -12,7 +12,7 @@ ID    name         DLC  period    signals (bit start|length)
 0x020 CLEAR_FAULT  3    on event  Key 0|8 (must be 0xC1), Counter 8|4, Checksum 16|8
 0x100 ENCODER      8    1 ms      Count1 0|24 signed, Count2 24|24 signed, Counter 48|4,
                                   Checksum 56|8
-0x110 PWM          6    1 ms      Cmp1 0|16, Cmp2 16|16, Dir1 32|1, Dir2 33|1, Enable 34|1,
+0x110 PWM          6    1 ms      Cmp1 0|16, Cmp2 16|16, Dir1 32|1, Dir2 33|1, Drive 34|2,
                                   Counter 36|4, Checksum 40|8
 0x700 STATUS       6    100 ms    State 0|8, FaultFlags 8|8, Overruns 16|16, Counter 32|4,
                                   Checksum 40|8
@@ -62,26 +62,32 @@ def build_database() -> Database:
     messages = [
         Message(frame_id=0x020, name="CLEAR_FAULT", length=3, senders=[HOST], comment=(
             "Host command: clear the firmware's latched fault (watchdog safe state). Key must be 0xC1."),
-            signals=[_sig("Key", 0, 8, "0xC1 = clear latched faults; other values are ignored", receivers=fw),
+            signals=[_sig("Key", 0, 8, "0xC1 = clear latched faults; other values are rejected (reason key)",
+                          receivers=fw),
                      *_cyclic_tail(8, 16, fw)]),
         Message(frame_id=0x100, name="ENCODER", length=8, senders=[PLANT], cycle_time=1, comment=(
-            "Plant -> firmware, each 1 ms period: low 24 bits of both motor-shaft x4 encoder counts."),
-            signals=[_sig("Count1", 0, 24, "motor 1 shaft counts, low 24 bits", signed=True, receivers=fw),
-                     _sig("Count2", 24, 24, "motor 2 shaft counts, low 24 bits", signed=True, receivers=fw),
+            "Plant -> firmware, each 1 ms period: low 24 bits of both x4 encoder counts (encoder 1 on link "
+            "1, encoder 2 on motor 2: hardware/prm2dof.toml)."),
+            signals=[_sig("Count1", 0, 24, "encoder 1 counts (on link 1), low 24 bits", signed=True,
+                          receivers=fw),
+                     _sig("Count2", 24, 24, "encoder 2 counts (on motor 2), low 24 bits", signed=True,
+                          receivers=fw),
                      *_cyclic_tail(48, 56, fw)]),
         Message(frame_id=0x110, name="PWM", length=6, senders=[FIRMWARE], cycle_time=1, comment=(
             "Firmware -> plant, each 1 ms period: ePWM compare values (duty = Cmp / TBPRD), direction pins "
-            "(1 = positive voltage) and the driver enable."),
+            "(1 = positive voltage) and the driver state."),
             signals=[_sig("Cmp1", 0, 16, "ePWM1 compare value, 0..TBPRD", receivers=pl),
                      _sig("Cmp2", 16, 16, "ePWM2 compare value, 0..TBPRD", receivers=pl),
                      _sig("Dir1", 32, 1, "motor 1 direction pin", receivers=pl),
                      _sig("Dir2", 33, 1, "motor 2 direction pin", receivers=pl),
-                     _sig("Enable", 34, 1, "driver enable (0 = bridge off)", receivers=pl),
+                     _sig("Drive", 34, 2, "driver state: 0 = coast (bridge off), 1 = drive, 2 = brake (both "
+                          "low-side switches on); 3 is refused", receivers=pl),
                      *_cyclic_tail(36, 40, pl)]),
         Message(frame_id=0x700, name="STATUS", length=6, senders=[FIRMWARE], cycle_time=100, comment=(
             "Firmware heartbeat at 10 Hz and on every state or fault change."),
             signals=[_sig("State", 0, 8, "firmware state machine state", receivers=hb),
-                     _sig("FaultFlags", 8, 8, "latched fault flags (bit 0 = encoder watchdog)", receivers=hb),
+                     _sig("FaultFlags", 8, 8, "latched fault flags: bit 0 encoder watchdog, bit 1 count out "
+                          "of range, bit 2 non-finite value", receivers=hb),
                      _sig("Overruns", 16, 16, "ISR overrun count (saturating)", receivers=hb),
                      *_cyclic_tail(32, 40, hb)]),
     ]

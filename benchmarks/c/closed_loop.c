@@ -52,7 +52,7 @@ static double now_s(void)
                               const double *pcoef, int64_t n_ticks, double inv_tbprd, const double *limits,   \
                               double *record, double *out)                                                    \
     {                                                                                                         \
-        int64_t counts[2] = {0, 0}, pwm[4] = {0, 0, 0, 0}, k = 0, sat1 = 0, sat2 = 0, reason = STOP_NONE;     \
+        int64_t counts[2] = {0, 0}, pwm[N_PWM] = {0, 0, 0, 0, 0}, k = 0, sat1 = 0, sat2 = 0, reason = STOP_NONE;     \
         float dbg[8] = {0};                                                                                   \
         double rec[N_RECORD], acc = 0.0, e1, e2;                                                              \
         const double max_err = limits[0], max_sat = limits[1], v_lim = limits[2];                             \
@@ -66,7 +66,7 @@ static double now_s(void)
             isr_run_##SFX(sys, ctrl, n_ctrl, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, 1, pwm,   \
                           dbg, step, model);                                                                  \
             plant_step(pstate, pcoef, (double)pwm[0] * inv_tbprd, pwm[1], (double)pwm[2] * inv_tbprd, pwm[3], \
-                       1, counts);                                                                            \
+                       (int32_t)pwm[PWM_DRIVE], counts);                                                      \
             rec[R_QD1] = dbg[0];                                                                              \
             rec[R_QD2] = dbg[1];                                                                              \
             rec[R_QM1] = dbg[2];                                                                              \

@@ -47,11 +47,15 @@ static double k_backlash(double delta, double ddelta, double half_width, double 
 static double py_min(double a, double b) { return b < a ? b : a; }
 static double py_max(double a, double b) { return b > a ? b : a; }
 
-static double k_armature_voltage(double duty, int64_t direction, int32_t enable, double emf, double v_supply)
+/* drive: DRIVE_ON (PWM), DRIVE_COAST (bridge off: diode clamp), DRIVE_BRAKE (low-side switches on: 0 V) */
+static double k_armature_voltage(double duty, int64_t direction, int32_t drive, double emf, double v_supply)
 {
     double d;
-    if (!enable) {
+    if (drive == DRIVE_COAST) {
         return py_min(py_max(emf, -v_supply), v_supply);
+    }
+    if (drive == DRIVE_BRAKE) {
+        return 0.0;
     }
     d = py_min(py_max(duty, 0.0), 1.0);
     return direction != 0 ? d * v_supply : -d * v_supply;
@@ -65,15 +69,15 @@ static int64_t k_encoder(double theta_m, double counts_per_rad)
 /* Per sub-step affine motor torque a - d v, effective rotor inertia j, armature voltage va, current limit in
  * force lim (+1 / -1 / 0); returns the open-circuit flag. */
 static int32_t motor_torque_coefs(const double *pc, int o, double i0, double v, double duty, int64_t direction,
-                                  int32_t enable, double *a, double *d, double *j, double *va, double *lim)
+                                  int32_t drive, double *a, double *d, double *j, double *va, double *lim)
 {
     double emf = pc[o + M_KBN] * v;
     double vs = pc[o + M_VS];
     double c = pc[o + M_CAVG];
     double kmn, vlim;
-    *va = k_armature_voltage(duty, direction, enable, emf, vs);
+    *va = k_armature_voltage(duty, direction, drive, emf, vs);
     *lim = 0.0;
-    if ((!enable) && fabs(emf) <= vs) {
+    if (drive == DRIVE_COAST && fabs(emf) <= vs) {
         *a = pc[o + M_KMN] * c * i0;
         *d = pc[o + M_B];
         *j = pc[o + M_J];
@@ -81,7 +85,7 @@ static int32_t motor_torque_coefs(const double *pc, int o, double i0, double v, 
     }
     kmn = pc[o + M_KMN];
     vlim = pc[o + I_VLIM];
-    if (enable && vlim > 0.0) {
+    if (drive == DRIVE_ON && vlim > 0.0) {
         /* chopper limit: V_a held within E +- R_a I_limit, itself within the rails */
         if (*va > emf + vlim) {
             *lim = emf + vlim >= -vs ? 1.0 : 0.0;
@@ -267,7 +271,7 @@ static void acc(const double *pc, double q1, double q2, double w1, double w2, do
 }
 
 void plant_step(double *state, const double *pcoef, double duty1, int64_t dir1, double duty2, int64_t dir2,
-                int32_t enable, int64_t *counts_out)
+                int32_t drive, int64_t *counts_out)
 {
     const int o1 = P_MOT, o2 = P_MOT + NMOT;
     const double h = pcoef[P_H];
@@ -286,9 +290,9 @@ void plant_step(double *state, const double *pcoef, double duty1, int64_t dir1, 
         double va1, va2, ka1, ka2, ke1, ke2, kb1, kb2, kf1, kf2, kc1, kc2, kg1, kg2, kd1, kd2, kh1, kh2;
         double w1b, w2b, v1b, v2b, w1c, w2c, v1c, v2c, w1d, w2d, v1d, v2d, dq1, dq2, dd1, dd2;
         torque_t t;
-        int32_t open1 = motor_torque_coefs(pcoef, o1, i1, r1, duty1, dir1, enable, &t.a1, &t.b1, &t.j1, &va1,
+        int32_t open1 = motor_torque_coefs(pcoef, o1, i1, r1, duty1, dir1, drive, &t.a1, &t.b1, &t.j1, &va1,
                                            &lim1);
-        int32_t open2 = motor_torque_coefs(pcoef, o2, i2, r2, duty2, dir2, enable, &t.a2, &t.b2, &t.j2, &va2,
+        int32_t open2 = motor_torque_coefs(pcoef, o2, i2, r2, duty2, dir2, drive, &t.a2, &t.b2, &t.j2, &va2,
                                            &lim2);
         hit1 = hit1 || lim1 != 0.0;
         hit2 = hit2 || lim2 != 0.0;
@@ -323,8 +327,8 @@ void plant_step(double *state, const double *pcoef, double duty1, int64_t dir1, 
         w2 += h6 * (ka2 + 2.0 * kb2 + 2.0 * kc2 + kd2);
         v1 += h6 * (ke1 + 2.0 * kf1 + 2.0 * kg1 + kh1);
         v2 += h6 * (ke2 + 2.0 * kf2 + 2.0 * kg2 + kh2);
-        i1 = current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1, !enable, lim1);
-        i2 = current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2, !enable, lim2);
+        i1 = current_update(pcoef, o1, i1, va1, r1, w1 + v1, open1, drive == DRIVE_COAST, lim1);
+        i2 = current_update(pcoef, o2, i2, va2, r2, w2 + v2, open2, drive == DRIVE_COAST, lim2);
         pk1 = py_max(pk1, fabs(i1));
         pk2 = py_max(pk2, fabs(i2));
     }

@@ -80,7 +80,12 @@
 #define NPCOEF (P_MOT + 2 * NMOT)
 
 /* Advance the plant by one control period; counts_out[0..1] = x4 encoder counts (unbounded). */
+/* Driver states (hardware/driver.py). */
+#define DRIVE_COAST 0
+#define DRIVE_ON 1
+#define DRIVE_BRAKE 2
+
 void plant_step(double *state, const double *pcoef, double duty1, int64_t dir1, double duty2, int64_t dir2,
-                int32_t enable, int64_t *counts_out);
+                int32_t drive, int64_t *counts_out);
 
 #endif

@@ -31,28 +31,42 @@
 #define SYS_C1 6
 #define SYS_C2 7
 #define SYS_CLEAR_REFUSED 8
-#define N_SYS 9
+#define SYS_SAFE 9
+#define N_SYS 10
 #define STATE_RUN 1
 #define STATE_FAULT 2
 #define FAULT_WATCHDOG 1
 #define FAULT_RANGE 2
 #define FAULT_NONFINITE 4
 #define WATCHDOG_TICKS 20
+#define N_PWM 5
+#define PWM_CMP1 0
+#define PWM_DIR1 1
+#define PWM_CMP2 2
+#define PWM_DIR2 3
+#define PWM_DRIVE 4
+#define N_DBG 8
+/* Driver states (hardware/driver.py): pwm[4] and the sys[SYS_SAFE] configuration register. */
+#define DRIVE_COAST 0
+#define DRIVE_ON 1
+#define DRIVE_BRAKE 2
 
 /* Controller step: (own state, gains, ref[N_REF], qm[2], out[2]); its reset state is all zeros. */
 typedef void (*ctrl_step_iq_fn)(int32_t *cs, const int32_t *gains, const int32_t *ref, const int32_t *qm,
                                 int32_t *out);
 typedef void (*ctrl_step_f32_fn)(float *cs, const float *gains, const float *ref, const float *qm, float *out);
 
-/* ctrl has N_ISR + n_ctrl elements; pwm = (cmp1, dir1, cmp2, dir2); dbg = (qd1, qd2, qm1, qm2, v1, v2,
- * fault_flags, state); model = the firmware model data (model.h layout). */
+/* ctrl has N_ISR + n_ctrl elements; pwm = (cmp1, dir1, cmp2, dir2, drive); dbg = (qd1, qd2, qm1, qm2, v1,
+ * v2, fault_flags, state); model = the firmware model data (model.h layout). sys[SYS_SAFE] is set at power-up
+ * (DRIVE_BRAKE or DRIVE_COAST): the driver state while a fault is latched. */
 void isr_run_iq(int64_t *sys, int32_t *ctrl, int32_t n_ctrl, const int32_t *gains, int64_t qposcnt1,
                 int64_t qposcnt2, int32_t rx_ok, int64_t *pwm, float *dbg, ctrl_step_iq_fn step,
                 const float *model);
 void isr_run_f32(int64_t *sys, float *ctrl, int32_t n_ctrl, const float *gains, int64_t qposcnt1,
                  int64_t qposcnt2, int32_t rx_ok, int64_t *pwm, float *dbg, ctrl_step_f32_fn step,
                  const float *model);
-/* Many periods at once (a recorded input trace): arrays of n_ticks; pwm/dbg get 4/8 values per tick. */
+/* Many periods at once (a recorded input trace): arrays of n_ticks; pwm/dbg get N_PWM/N_DBG values per
+ * tick. */
 void isr_run_trace_iq(int64_t *sys, int32_t *ctrl, int32_t n_ctrl, const int32_t *gains, int64_t n_ticks,
                       const int64_t *qposcnt1, const int64_t *qposcnt2, const int32_t *rx_ok, int64_t *pwm,
                       float *dbg, ctrl_step_iq_fn step, const float *model);

@@ -10,7 +10,7 @@ void A_SFX(isr_run)(int64_t *sys, A_STO *ctrl, int32_t n_ctrl, const A_STO *gain
     const A_REG vmin = A_CONST(-V_LIMIT, Q_VOLT);
     const A_REG zero = A_CONST(0.0, 0);
     const int64_t k = sys[SYS_K];
-    int64_t new_fault = 0, c1, c2, cmp1, dir1, cmp2, dir2;
+    int64_t new_fault = 0, c1, c2, cmp1, dir1, cmp2, dir2, drive;
     int32_t in_range, i;
     float r[6], ff[4], qm1, qm2;
     A_REG v1, v2;
@@ -95,16 +95,19 @@ void A_SFX(isr_run)(int64_t *sys, A_STO *ctrl, int32_t n_ctrl, const A_STO *gain
         sys[SYS_STATE] = STATE_FAULT;
         sys[SYS_FAULT] = sys[SYS_FAULT] | new_fault;
     }
+    drive = DRIVE_ON;
     if (sys[SYS_STATE] == STATE_FAULT) {
         v1 = zero;
         v2 = zero;
+        drive = sys[SYS_SAFE] != DRIVE_COAST ? DRIVE_BRAKE : DRIVE_COAST;
     }
     A_PWM(v1, &cmp1, &dir1);
     A_PWM(v2, &cmp2, &dir2);
-    pwm[0] = cmp1;
-    pwm[1] = dir1;
-    pwm[2] = cmp2;
-    pwm[3] = dir2;
+    pwm[PWM_CMP1] = cmp1;
+    pwm[PWM_DIR1] = dir1;
+    pwm[PWM_CMP2] = cmp2;
+    pwm[PWM_DIR2] = dir2;
+    pwm[PWM_DRIVE] = drive;
     dbg[0] = r[0];
     dbg[1] = r[1];
     dbg[2] = qm1;
@@ -122,7 +125,7 @@ void A_SFX(isr_run_trace)(int64_t *sys, A_STO *ctrl, int32_t n_ctrl, const A_STO
 {
     int64_t t;
     for (t = 0; t < n_ticks; t++) {
-        A_SFX(isr_run)(sys, ctrl, n_ctrl, gains, qposcnt1[t], qposcnt2[t], rx_ok[t], pwm + 4 * t, dbg + 8 * t,
+        A_SFX(isr_run)(sys, ctrl, n_ctrl, gains, qposcnt1[t], qposcnt2[t], rx_ok[t], pwm + N_PWM * t, dbg + N_DBG * t,
                        step, model);
     }
 }

@@ -38,7 +38,7 @@ def run_python_trace(fw, gains, c1, c2, rx, clear_at=CLEAR_AT):
     s, cs = fw.new_state()
     pwm, dbg = fw.new_outputs()
     n = len(c1)
-    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
+    pwm_all, dbg_all = np.zeros((n, isr.N_PWM), np.int64), np.zeros((n, isr.N_DBG), np.float32)
     for k in range(n):
         if k in clear_at:
             isr.request_fault_clear(s)
@@ -51,7 +51,7 @@ def run_c_trace(lib, fw, ctrl, gains, c1, c2, rx, clear_at=CLEAR_AT):
     """The C ISR (``isr_run_trace_*`` with the ``{ctrl}_run_*`` step) over the trace, same outputs."""
     s, cs = fw.new_state()
     n = len(c1)
-    pwm_all, dbg_all = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
+    pwm_all, dbg_all = np.zeros((n, isr.N_PWM), np.int64), np.zeros((n, isr.N_DBG), np.float32)
     sfx = "iq" if fw.arith == "fixed" else "f32"
     run = getattr(lib, f"isr_run_trace_{sfx}")
     step = cbuild.fn_ptr(lib, f"{ctrl}_run_{sfx}")

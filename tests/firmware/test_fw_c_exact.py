@@ -147,5 +147,6 @@ def test_isr_bit_exact_on_28s_trace(clib, arith_name, feedforward) -> None:
         assert a.tobytes() == b.tobytes()
     faults = py[3][:, 6]
     assert faults[10050] == isr.FAULT_WATCHDOG and faults[20050] == isr.FAULT_RANGE and faults[-1] == 0
-    assert py[0][isr.SYS_CLEAR_REFUSED] == 2 and np.all(py[2][10025:10100] == 0)
+    assert py[0][isr.SYS_CLEAR_REFUSED] == 2 and np.all(py[2][10025:10100, :isr.PWM_DRIVE] == 0)
+    assert np.all(py[2][10025:10100, isr.PWM_DRIVE] == isr.DRIVE_BRAKE)  # the safe state brakes
     assert np.any(py[2][:, 0] > 0) and np.any(py[2][:, 0] == 0)  # the trace drives the PWM, not just zeros

@@ -6,6 +6,8 @@ from fwhelpers import run_jit_and_interpreted
 
 from firmware import isr, make_firmware
 
+_SAFE = [0, 0, 0, 0, isr.DRIVE_BRAKE]  # 0 V, and the bridge brakes (the default safe state)
+
 
 def _run(fw, s, cs, g, n, c1=0, c2=0, rx=True):
     pwm, dbg = fw.new_outputs()
@@ -25,12 +27,34 @@ def test_watchdog_latches_safe_state_until_clear(arith_name) -> None:
     assert isr.status(s)[0] == isr.STATE_RUN  # 19 missing samples are tolerated
     pwm, dbg = _run(fw, s, cs, g, 1, rx=False)
     assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_WATCHDOG, 0)
-    assert list(pwm) == [0, 0, 0, 0] and dbg[4] == 0 and dbg[5] == 0
+    assert list(pwm) == _SAFE and dbg[4] == 0 and dbg[5] == 0
     pwm, _ = _run(fw, s, cs, g, 50)  # samples are back, but the fault is latched
-    assert list(pwm) == [0, 0, 0, 0] and isr.status(s)[0] == isr.STATE_FAULT
+    assert list(pwm) == _SAFE and isr.status(s)[0] == isr.STATE_FAULT
     isr.request_fault_clear(s)
     pwm, _ = _run(fw, s, cs, g, 1)
     assert isr.status(s) == (isr.STATE_RUN, 0, 0) and pwm[0] > 0
+
+
+@pytest.mark.parametrize(("safe_state", "drive"), [("brake", isr.DRIVE_BRAKE), ("coast", isr.DRIVE_COAST)])
+def test_safe_state_sets_the_driver_lines(safe_state, drive) -> None:
+    fw = make_firmware("pid", "fixed").with_safe_state(safe_state)
+    g = fw.encode_gains(fw.default_gains)
+    s, cs = fw.new_state()
+    assert s[isr.SYS_SAFE] == drive
+    pwm, _ = _run(fw, s, cs, g, 10)
+    assert pwm[isr.PWM_DRIVE] == isr.DRIVE_ON
+    pwm, _ = _run(fw, s, cs, g, isr.WATCHDOG_TICKS, rx=False)
+    assert isr.status(s)[0] == isr.STATE_FAULT and list(pwm) == [0, 0, 0, 0, drive]
+    isr.request_fault_clear(s)
+    pwm, _ = _run(fw, s, cs, g, 1)
+    assert pwm[isr.PWM_DRIVE] == isr.DRIVE_ON
+
+
+def test_safe_state_names_are_checked() -> None:
+    with pytest.raises(ValueError, match="safe_state = 'hold' is not one of"):
+        isr.new_sys_state("hold")
+    with pytest.raises(ValueError, match="safe_state"):
+        make_firmware("pid", "fixed").with_safe_state("off")
 
 
 _OUT_OF_RANGE = 2**32 - 1_300_000  # -1.3e6 counts: beyond 2 pi at the joint
@@ -51,10 +75,10 @@ def test_clear_needs_a_valid_sample_and_a_refused_clear_is_dropped(arith_name, b
     for _ in range(isr.WATCHDOG_TICKS):  # refused in the period of the request, and stays so: no stale drive
         pwm, dbg = _run(fw, s, cs, g, 1, **bad_input)
         assert isr.status(s) == (isr.STATE_FAULT, flags, 0)
-        assert list(pwm) == [0, 0, 0, 0] and dbg[4] == 0 and dbg[5] == 0
+        assert list(pwm) == _SAFE and dbg[4] == 0 and dbg[5] == 0
     assert s[isr.SYS_CLEAR] == 0 and s[isr.SYS_CLEAR_REFUSED] == 1  # dropped and counted, not pending
     pwm, _ = _run(fw, s, cs, g, 50)  # valid samples are back: the dropped request does not fire now
-    assert list(pwm) == [0, 0, 0, 0] and isr.status(s) == (isr.STATE_FAULT, flags, 0)
+    assert list(pwm) == _SAFE and isr.status(s) == (isr.STATE_FAULT, flags, 0)
     isr.request_fault_clear(s)  # a new request, with a valid in-range sample in its period, is applied
     pwm, _ = _run(fw, s, cs, g, 1)
     assert isr.status(s) == (isr.STATE_RUN, 0, 0) and pwm[0] > 0 and s[isr.SYS_CLEAR_REFUSED] == 1
@@ -78,7 +102,7 @@ def test_range_fault_and_non_finite_fault(arith_name) -> None:
         bad = g.copy()
         bad[0] = np.float32(np.nan)  # raw gain array (encode_gains would refuse it)
         pwm, _ = _run(fw, s, cs, bad, 2)
-        assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_NONFINITE, 0) and list(pwm) == [0, 0, 0, 0]
+        assert isr.status(s) == (isr.STATE_FAULT, isr.FAULT_NONFINITE, 0) and list(pwm) == _SAFE
 
 
 def test_firmware_contract_fields() -> None:

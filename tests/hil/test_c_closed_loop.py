@@ -16,6 +16,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 
 from firmware import make_firmware
+from hardware.driver import DRIVE_BRAKE, DRIVE_COAST, DRIVE_ON
 from hil.loop import (
     R_C1,
     R_C2,
@@ -119,13 +120,14 @@ FIN = {"allow_nan": False, "allow_infinity": False}
        dd=st.lists(st.floats(-2.0, 2.0, **FIN), min_size=2, max_size=2),
        duty=st.lists(st.floats(-0.1, 1.1, **FIN), min_size=2, max_size=2),
        dirs=st.lists(st.integers(0, 1), min_size=2, max_size=2),
-       enable=st.booleans(), which=st.sampled_from([0, 1, 2]), steps=st.integers(1, 4))
+       drive=st.sampled_from([DRIVE_COAST, DRIVE_ON, DRIVE_BRAKE]), which=st.sampled_from([0, 1, 2]),
+       steps=st.integers(1, 4))
 # bridge off with the free-wheel diodes' one-signed current clamp active (rare in random draws)
 @example(q=[2.7747440423990577, 1.1902221419382606], qd=[-5.820167738461105, 18.455515379779527],
          cur=[-3.998069426358384, -0.5082843909236958], dl=[-0.0011486008942627793, 0.0029545863028860543],
-         dd=[-1.646140094547437, 0.11038692879557432], duty=[0.5, 0.5], dirs=[1, 0], enable=False, which=0,
-         steps=1)
-def test_c_plant_step_equals_numba(lib, q, qd, cur, dl, dd, duty, dirs, enable, which, steps) -> None:
+         dd=[-1.646140094547437, 0.11038692879557432], duty=[0.5, 0.5], dirs=[1, 0],
+         drive=DRIVE_COAST, which=0, steps=1)
+def test_c_plant_step_equals_numba(lib, q, qd, cur, dl, dd, duty, dirs, drive, which, steps) -> None:
     pp, pcoef = PLANTS[which]
     s = initial_state(pp, (q[0], q[1]))
     s[[S_QD1, S_QD2]] = qd
@@ -136,8 +138,8 @@ def test_c_plant_step_equals_numba(lib, q, qd, cur, dl, dd, duty, dirs, enable, 
     s_c = s.copy()
     counts_py = np.zeros(2, np.int64)
     for _ in range(steps):
-        plant_step(s, pcoef, duty[0], dirs[0], duty[1], dirs[1], enable, counts_py)
-        counts_c = bench.c_plant_step(s_c, pcoef, duty[0], dirs[0], duty[1], dirs[1], enable, lib=lib)
+        plant_step(s, pcoef, duty[0], dirs[0], duty[1], dirs[1], drive, counts_py)
+        counts_c = bench.c_plant_step(s_c, pcoef, duty[0], dirs[0], duty[1], dirs[1], drive, lib=lib)
         assert s.tobytes() == s_c.tobytes()
         assert np.array_equal(counts_py, counts_c)
     assert s.shape == (NSTATE,) and math.isfinite(s[S_Q1]) and math.isfinite(s[S_Q2])
@@ -156,8 +158,8 @@ def test_c_plant_step_equals_numba_bridge_off_sweep(lib) -> None:
         s[[S_DEL1, S_DEL2]] = rng.uniform(-3e-3, 3e-3, 2)
         s[[S_DELD1, S_DELD2]] = rng.uniform(-2.0, 2.0, 2)
         s_c = s.copy()
-        plant_step(s, pcoef, 0.5, 1, 0.5, 0, False, counts)
-        assert np.array_equal(bench.c_plant_step(s_c, pcoef, 0.5, 1, 0.5, 0, False, lib=lib), counts)
+        plant_step(s, pcoef, 0.5, 1, 0.5, 0, DRIVE_COAST, counts)
+        assert np.array_equal(bench.c_plant_step(s_c, pcoef, 0.5, 1, 0.5, 0, DRIVE_COAST, lib=lib), counts)
         assert s.tobytes() == s_c.tobytes()
 
 

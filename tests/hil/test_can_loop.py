@@ -9,6 +9,7 @@ import pytest
 
 from firmware.isr import FAULT_WATCHDOG, WATCHDOG_TICKS
 from firmware.registry import make_firmware
+from hardware.driver import DRIVE_BRAKE
 from hil import logs
 from hil.canrun import run_can
 from hil.faults import FaultConfig, Window
@@ -72,8 +73,8 @@ def test_watchdog_trips_latches_zero_volts_until_clear(fw) -> None:
             assert bool(flags & FAULT_WATCHDOG) == faulted, tick
     assert any(flags & FAULT_WATCHDOG for _, _, flags, _ in log)
     assert res.summary["watchdog"]["clear_requests"] == 1 and res.summary["watchdog"]["clears_refused"] == 0
-    # the plant's driver saw Enable = 0 while latched
-    assert not res.extra["plant"].record_enable[ev[0]["tick"] + 2: ev[1]["tick"]].any()
+    # the plant's driver was told to brake (the default safe state) while latched
+    assert np.all(res.extra["plant"].record_drive[ev[0]["tick"] + 2: ev[1]["tick"]] == DRIVE_BRAKE)
 
 
 def test_random_drop_finishes_with_exact_counts_and_bounded_error(fw, direct) -> None:
@@ -124,7 +125,7 @@ def test_written_log_decodes_to_the_same_trajectory(fw, tmp_path: Path, suffix: 
     assert np.allclose(tr["t_enc"], np.arange(500) * 1e-3, atol=1e-6)
     assert np.allclose(tr["q"], res.trace.q_meas, atol=1e-4)  # the firmware's own eQEP conversion
     pwm = res.extra["firmware"].record_pwm
-    assert np.array_equal(tr["pwm"][:, :4], pwm)
+    assert np.array_equal(tr["pwm"], pwm)  # Cmp1, Dir1, Cmp2, Dir2, Drive: the ISR's outputs, in order
     frames = logs.read_frames(path)
     assert {m.arbitration_id for m in frames} == {ENCODER_ID, PWM_ID, 0x700}
 

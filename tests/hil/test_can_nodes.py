@@ -11,6 +11,7 @@ import pytest
 
 from firmware.model import NOMINAL
 from firmware.registry import make_firmware
+from hardware.driver import DRIVE_ON
 from hil.nodes import FirmwareNode, PlantNode, encoder_jump_limits
 from hil.protocol import CLEAR_KEY, FrameCodec, load_database
 from plant.robot import PlantParams, initial_state, pack, plant_step
@@ -45,10 +46,10 @@ def test_pwm_compare_out_of_range_keeps_the_periods_slot(buses) -> None:
     node_bus, peer = buses
     pln = PlantNode(node_bus, PlantParams.default(), tbprd=TBPRD)
     pwm = _codec("PWM")
-    _send(peer, pwm, 0, Cmp1=TBPRD + 1, Dir1=1, Cmp2=0, Dir2=0, Enable=1)
-    _send(peer, pwm, 0, Cmp1=TBPRD // 2, Dir1=1, Cmp2=TBPRD // 5, Dir2=0, Enable=1)
+    _send(peer, pwm, 0, Cmp1=TBPRD + 1, Dir1=1, Cmp2=0, Dir2=0, Drive=DRIVE_ON)
+    _send(peer, pwm, 0, Cmp1=TBPRD // 2, Dir1=1, Cmp2=TBPRD // 5, Dir2=0, Drive=DRIVE_ON)
     assert pln.step(0, timeout=1.0)  # the genuine frame of period 0 is taken
-    assert (pln.duty1, pln.duty2, pln.dir1, pln.enable) == (0.5, pytest.approx(0.2), 1, True)
+    assert (pln.duty1, pln.duty2, pln.dir1, pln.drive) == (0.5, pytest.approx(0.2), 1, DRIVE_ON)
     st_pwm = pln.rx.stats["PWM"]
     assert st_pwm["compare"] == 1 and st_pwm["ok"] == 1 and st_pwm["repeated"] == 0 and st_pwm["range"] == 0
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from firmware import cbuild, make_firmware
+from firmware.isr import N_DBG, N_PWM
 from hil.loop import simulate
 from tuning.export import c_float, c_int32, encoded_layout, header_text, write_header
 
@@ -31,18 +32,19 @@ int main(int argc, char **argv) {
     in = fopen(argv[1], "rb");
     if (!in || fread(&n, sizeof n, 1, in) != 1) return 3;
     c1 = malloc((size_t)n * sizeof *c1); c2 = malloc((size_t)n * sizeof *c2);
-    rx = malloc((size_t)n * sizeof *rx); pwm = malloc((size_t)n * 4 * sizeof *pwm);
-    dbg = malloc((size_t)n * 8 * sizeof *dbg);
+    rx = malloc((size_t)n * sizeof *rx); pwm = malloc((size_t)n * N_PWM * sizeof *pwm);
+    dbg = malloc((size_t)n * N_DBG * sizeof *dbg);
     if (fread(c1, sizeof *c1, (size_t)n, in) != (size_t)n) return 4;
     if (fread(c2, sizeof *c2, (size_t)n, in) != (size_t)n) return 4;
     fclose(in);
     for (k = 0; k < n; k++) rx[k] = 1;
     sys[SYS_STATE] = STATE_RUN;
+    sys[SYS_SAFE] = DRIVE_BRAKE; /* as Python's new_sys_state() */
     isr_run_trace_SFX(sys, ctrl, N_CTRL, GAINS, n, c1, c2, rx, pwm, dbg, STEP, dsptwin_model);
     out = fopen(argv[2], "wb");
     if (!out) return 5;
-    fwrite(pwm, sizeof *pwm, (size_t)n * 4, out);
-    fwrite(dbg, sizeof *dbg, (size_t)n * 8, out);
+    fwrite(pwm, sizeof *pwm, (size_t)n * N_PWM, out);
+    fwrite(dbg, sizeof *dbg, (size_t)n * N_DBG, out);
     fclose(out);
     return 0;
 }
@@ -140,14 +142,14 @@ def test_exported_header_compiles_and_runs_bit_exact(tmp_path: Path, controller:
     (tmp_path / "in.bin").write_bytes(np.int64(n).tobytes() + counts[:, 0].tobytes() + counts[:, 1].tobytes())
     subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
     raw = (tmp_path / "out.bin").read_bytes()
-    c_pwm = np.frombuffer(raw[: n * 32], np.int64).reshape(n, 4)
-    c_dbg = np.frombuffer(raw[n * 32:], np.float32).reshape(n, 8)
+    c_pwm = np.frombuffer(raw[: n * 8 * N_PWM], np.int64).reshape(n, N_PWM)
+    c_dbg = np.frombuffer(raw[n * 8 * N_PWM:], np.float32).reshape(n, N_DBG)
 
     # The Python firmware with the same gains on the same input trace.
     s, cs = fw.new_state()
     pwm, dbg = fw.new_outputs()
     encoded = fw.encode_gains(gains)
-    py_pwm, py_dbg = np.zeros((n, 4), np.int64), np.zeros((n, 8), np.float32)
+    py_pwm, py_dbg = np.zeros((n, N_PWM), np.int64), np.zeros((n, N_DBG), np.float32)
     for k in range(n):
         fw.isr(s, cs, encoded, np.int64(counts[k, 0]), np.int64(counts[k, 1]), True, pwm, dbg)
         py_pwm[k], py_dbg[k] = pwm, dbg
