@@ -22,11 +22,23 @@ against the controller's option table (:func:`firmware.registry.controller_optio
 it; an option the file leaves out takes the controller's default. Files are written atomically: to a temporary
 file in the same directory, flushed to disk, then renamed over the target, so a reader never sees half a
 file. Every load error is a ValueError that names the file and, for a gain or an option, its name,
-value and the allowed range.
+value and the allowed range; an unknown name (a gain, an option, a top-level key or table) is named together
+with the nearest valid one and the list of valid ones.
+
+The file says which firmware it is for, and :func:`load_firmware_gains` holds it to that:
+
+- ``controller``: a caller that passes ``controller=None`` gets the file's; one that names another
+  controller is refused (the gain names differ, so nothing else would be meaningful).
+- ``arith``: a caller that passes ``arith=None`` gets the file's; one that names another arithmetic is
+  refused too. The gains are the same SI values in either arithmetic and would encode, but gains tuned on
+  one arithmetic are a result about that arithmetic (quantisation and overflow in fixed point), and a
+  silent switch is what a stale default does: to run them in the other one on purpose, change ``arith`` in
+  the file (which then says truthfully what the run used).
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import tomllib
@@ -47,6 +59,8 @@ if TYPE_CHECKING:
 __all__ = ["save_gains", "load_gains", "read_gains", "GainsFile"]
 
 BoundsLike = Bounds | Mapping[str, tuple[float, float]]
+
+TOP_LEVEL = ("controller", "arith", "gains", "options", "meta")  # every key a gains file may have at the top
 
 
 @dataclass(frozen=True)
@@ -80,6 +94,12 @@ def _check_text(path: Path | str, field: str, value: Any) -> str:
     if not isinstance(value, str) or not value:
         raise ValueError(f"{path}: {field!r} must be a non-empty string, got {value!r}")
     return value
+
+
+def _nearest(name: str, valid: Sequence[str]) -> str:
+    """`` (did you mean 'x'?)`` for the valid name closest to ``name``, ``""`` when none is close."""
+    close = difflib.get_close_matches(name, list(valid), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _check_key(path: Path | str, kind: str, name: str) -> None:
@@ -193,13 +213,52 @@ def _read_options(path: Path, doc: Mapping[str, Any], controller: str,
             out[name] = value
             continue
         if name not in known:
-            raise ValueError(f"{path}: unknown option {name!r} = {value!r} for controller {controller!r}; "
-                             f"allowed: {list(known)}")
+            raise ValueError(f"{path}: unknown option {name!r} = {value!r} for controller {controller!r}"
+                             f"{_nearest(name, list(known))}; allowed: {list(known)}")
         try:
             out[name] = known[name].check(value)
         except ValueError as exc:
             raise ValueError(f"{path}: option {exc}") from None
     return out
+
+
+def _load_toml(path: Path) -> dict[str, Any]:
+    """The parsed TOML document of a gains file (ValueError naming the file if absent or not TOML)."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: gains file not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a valid TOML gains file: {exc}") from None
+
+
+def _header(path: Path, doc: Mapping[str, Any], controller: str | None, arith: str | None) -> tuple[str, str]:
+    """The file's ``(controller, arith)`` after the checks of the top level (see :func:`read_gains`)."""
+    for key, value in doc.items():
+        if key in TOP_LEVEL:
+            continue
+        what = f"table [{key}]" if isinstance(value, dict) else f"top-level key {key!r} = {value!r}"
+        hint = _nearest(key, TOP_LEVEL)
+        if not hint and isinstance(value, int | float):
+            hint = " (a gain or an option? they go under [gains] or [options])"
+        raise ValueError(f"{path}: unknown {what}{hint}; allowed at the top: controller = \"...\", "
+                         f"arith = \"...\", [gains], [options], [meta]")
+    for key in ("controller", "arith"):
+        if key not in doc:
+            inside = [t for t, v in doc.items() if isinstance(v, dict) and key in v]
+            if inside:
+                raise ValueError(f"{path}: {key!r} is inside [{inside[0]}]; a TOML key belongs to the table "
+                                 f"above it, so put {key} = ... at the top of the file, before [gains]")
+    file_controller = _check_text(path, "controller", doc.get("controller"))
+    file_arith = _check_text(path, "arith", doc.get("arith"))
+    if controller is not None and file_controller != controller:
+        raise ValueError(f"gains file {path} is for controller {file_controller!r}, the command runs "
+                         f"{controller!r}: pass --controller {file_controller} or another file")
+    if arith is not None and file_arith != arith:
+        raise ValueError(f"gains file {path} is for arith {file_arith!r}, the command runs {arith!r}: "
+                         f"leave --arith out (or pass --arith {file_arith}) to use the file's; to run these "
+                         f"SI gains in {arith!r} on purpose, set arith = \"{arith}\" in the file")
+    return file_controller, file_arith
 
 
 def read_gains(
@@ -208,6 +267,7 @@ def read_gains(
     bounds: BoundsLike | None = None,
     controller: str | None = None,
     options: Sequence[Option] | None = None,
+    arith: str | None = None,
 ) -> GainsFile:
     """Read and validate a gains file.
 
@@ -221,11 +281,13 @@ def read_gains(
     bounds : Bounds or mapping name -> (lo, hi), optional
         Allowed closed range per gain (a :class:`Bounds` without names is aligned with ``expected_names``).
     controller : str, optional
-        The controller the file must be for.
+        The controller the file must be for (None: any).
     options : sequence of Option, optional
         The controller's option table (:func:`firmware.registry.controller_options`): every entry of
         ``[options]`` must be one of them, with an allowed value. Without it, entries need only be TOML
         booleans or numbers.
+    arith : str, optional
+        The arithmetic the file must be for (None: any).
 
     Returns
     -------
@@ -237,21 +299,21 @@ def read_gains(
     ------
     ValueError
         Naming the file (and the gain or option, its value and the allowed range where one applies) for:
-        unreadable TOML, missing ``controller``/``arith``/``[gains]``, another controller than
-        ``controller``, missing or unknown gains, non-numeric, non-finite or out-of-range values, unknown
-        options or option values outside their range.
+        unreadable TOML; an unknown top-level key or table (with the nearest valid name); missing
+        ``controller``/``arith``/``[gains]``; another controller than ``controller`` or another arithmetic
+        than ``arith`` (saying which the file is for); an unknown gain (with the nearest valid name and the
+        valid ones), a missing gain; non-numeric, non-finite or out-of-range values; unknown options (with
+        the nearest valid name) or option values outside their range.
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{path}: gains file not found") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a valid TOML gains file: {exc}") from None
-    file_controller = _check_text(path, "controller", doc.get("controller"))
-    arith = _check_text(path, "arith", doc.get("arith"))
-    if controller is not None and file_controller != controller:
-        raise ValueError(f"{path}: controller = {file_controller!r}, expected {controller!r}")
+    return _read(path, _load_toml(path), expected_names, bounds, controller, options, arith)
+
+
+def _read(path: Path, doc: Mapping[str, Any], expected_names: Sequence[str] | None,
+          bounds: BoundsLike | None, controller: str | None, options: Sequence[Option] | None,
+          arith: str | None) -> GainsFile:
+    """:func:`read_gains` on a parsed document."""
+    file_controller, file_arith = _header(path, doc, controller, arith)
     gains = doc.get("gains")
     if not isinstance(gains, dict) or not gains:
         raise ValueError(f"{path}: needs a non-empty [gains] table of name = value entries")
@@ -268,15 +330,15 @@ def read_gains(
 
     if expected_names is not None:
         expected = [str(n) for n in expected_names]
+        unknown = [n for n in gains if n not in expected]
+        if unknown:  # before the missing ones: a typo'd name is both, and the typo is what to fix
+            name = unknown[0]
+            raise ValueError(f"{path}: unknown gain {name!r} = {gains[name]!r} for controller "
+                             f"{file_controller!r}{_nearest(name, expected)}; allowed: {expected}")
         missing = [n for n in expected if n not in gains]
         if missing:
             raise ValueError(
                 f"{path}: gain {missing[0]!r} is missing (needed: {expected}; {allowed(missing[0])})"
-            )
-        unknown = [n for n in gains if n not in expected]
-        if unknown:
-            raise ValueError(
-                f"{path}: unknown gain {unknown[0]!r} = {gains[unknown[0]]!r}; expected only {expected}"
             )
         order = expected
     else:
@@ -292,10 +354,18 @@ def read_gains(
         if name in ranges and not (ranges[name][0] <= v <= ranges[name][1]):
             raise ValueError(f"{path}: gain {name!r} = {v} is out of bounds ({allowed(name)})")
         values[name] = v
-    return GainsFile(path, file_controller, arith, values, meta, file_options)
+    return GainsFile(path, file_controller, file_arith, values, meta, file_options)
 
 
-def load_firmware_gains(path: str | os.PathLike[str] | None, controller: str, arith: str,
+def _known(path: Path, field: str, value: str, valid: Sequence[str]) -> str:
+    """``value`` if it is one of ``valid``, else a ValueError naming the file, the field and the nearest."""
+    if value not in valid:
+        raise ValueError(f"{path}: {field} = {value!r} is not known{_nearest(value, valid)}; "
+                         f"allowed: {list(valid)}")
+    return value
+
+
+def load_firmware_gains(path: str | os.PathLike[str] | None, controller: str | None, arith: str | None,
                         overrides: Mapping[str, Any] | None = None) -> tuple[Any, np.ndarray]:
     """The firmware a gains file describes and its SI gains (built-in ones when ``path`` is None).
 
@@ -303,31 +373,46 @@ def load_firmware_gains(path: str | os.PathLike[str] | None, controller: str, ar
     ----------
     path : path-like or None
         The gains file; its ``[options]`` are applied, then ``overrides``.
-    controller, arith : str
-        The firmware to build (the file must be for ``controller``).
+    controller, arith : str or None
+        The firmware to build. With a file, None means the file's, and a name is a requirement: a file for
+        another controller or another arithmetic is refused (see the module docstring). Without a file
+        both must be named.
     overrides : mapping, optional
         Options that take precedence over the file's (e.g. from the command line).
 
     Returns
     -------
     (Firmware, ndarray)
-        The built firmware and its gains in the order of ``fw.gain_names``.
+        The built firmware (``fw.controller`` and ``fw.arith`` say which, when they came from the file) and
+        its gains in the order of ``fw.gain_names``.
 
     Raises
     ------
     ValueError
-        For a file of another controller, a missing or out-of-range gain, or an unknown or bad option.
+        Everything :func:`read_gains` refuses (an unknown key with the nearest valid name, a file of another
+        controller or arithmetic, a missing or out-of-range gain, an unknown or bad option), a file whose
+        ``controller`` or ``arith`` is not a known one, and ``controller``/``arith`` None without a file.
     """
-    from firmware.registry import controller_options, make_firmware
+    from firmware.arith import ARITHS
+    from firmware.registry import CONTROLLER_NAMES, controller_options, make_firmware
 
     options: dict[str, Any] = {}
     gains = None
-    if path is not None:
+    if path is None:
+        if controller is None or arith is None:
+            field_name = "controller" if controller is None else "arith"
+            raise ValueError(f"{field_name} = None: without a gains file, name the {field_name} "
+                             f"(None means the file's)")
+    else:
+        path = Path(path)
+        doc = _load_toml(path)
+        file_controller, file_arith = _header(path, doc, controller, arith)
+        controller = _known(path, "controller", file_controller, CONTROLLER_NAMES)
+        arith = _known(path, "arith", file_arith, sorted(ARITHS))
         base = make_firmware(controller, arith)
         lo, hi = base.gain_bounds
         bounds = {n: (float(x), float(y)) for n, x, y in zip(base.gain_names, lo, hi, strict=True)}
-        g = read_gains(path, base.gain_names, bounds, controller=controller,
-                       options=controller_options(controller))
+        g = _read(path, doc, base.gain_names, bounds, controller, controller_options(controller), arith)
         options.update(g.options)
         gains = np.array([g.values[n] for n in base.gain_names])
     options.update(overrides or {})

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tuning.gainsfile import load_gains, read_gains, save_gains
+from tuning.gainsfile import load_firmware_gains, load_gains, read_gains, save_gains
 from tuning.optimizer import Bounds
 
 NAMES = ["kp1", "kd1", "ki1", "kp2", "kd2", "ki2"]
@@ -224,7 +224,7 @@ def test_option_table_and_controller_errors(tmp_path):
     with pytest.raises(ValueError, match="option 'phi' = 'x' must be a bool or a number"):
         read_gains(p)  # without the controller's table: only the TOML type is checked
     p = write(tmp_path, GOOD)
-    with pytest.raises(ValueError, match=r"controller = 'pid', expected 'smc'") as exc:
+    with pytest.raises(ValueError, match=r"is for controller 'pid', the command runs 'smc'") as exc:
         read_gains(p, controller="smc")
     assert str(p) in str(exc.value)
 
@@ -241,3 +241,131 @@ def test_save_rejects_bad_options_and_leaves_the_old_file(tmp_path, options, mat
     with pytest.raises(ValueError, match=match):
         save_gains(p, "pid", "fixed", ["a"], [1.0], options=options)
     assert p.read_bytes() == before
+
+
+# ------------------------------------------------------------- what is wrong, and which firmware it is for
+PID = ["kp1", "ki1", "kd1", "kp2", "ki2", "kd2"]  # firmware.registry's order for pid
+PID_GOOD = "kp1 = 120.0\nki1 = 10.0\nkd1 = 4.5\nkp2 = 80.0\nki2 = 5.0\nkd2 = 2.0\n"
+SMC_FILE = 'controller = "smc"\narith = "float"\n[gains]\ns1 = 25.0\nk1 = 5.0\ns2 = 22.0\nk2 = 3.5\n'
+
+
+def test_a_typod_gain_is_named_with_the_nearest_valid_name_and_the_valid_ones(tmp_path):
+    p = write(tmp_path, PID_GOOD.replace("kp1 = ", "kpp1 = "))
+    with pytest.raises(ValueError) as exc:
+        load_firmware_gains(p, "pid", "fixed")
+    assert str(exc.value) == (
+        f"{p}: unknown gain 'kpp1' = 120.0 for controller 'pid' (did you mean 'kp1'?); "
+        f"allowed: {PID}")  # not "gain 'kp1' is missing": the typo is what to fix
+    p = write(tmp_path, PID_GOOD + "gain = 1.0\n")  # nothing close: no guess, still the list
+    with pytest.raises(ValueError) as exc:
+        read_gains(p, PID)
+    assert str(exc.value) == f"{p}: unknown gain 'gain' = 1.0 for controller 'pid'; allowed: {PID}"
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('controller = "pid"\narith = "fixed"\n[gain]\nkp1 = 1.0\n',
+         "unknown table [gain] (did you mean 'gains'?); allowed at the top: controller = \"...\", "
+         "arith = \"...\", [gains], [options], [meta]"),
+        ('controller = "pid"\narith = "fixed"\n[option]\nphi = 1.0\n[gains]\nkp1 = 1.0\n',
+         "unknown table [option] (did you mean 'options'?); allowed at the top"),
+        ('controler = "pid"\narith = "fixed"\n[gains]\nkp1 = 1.0\n',
+         "unknown top-level key 'controler' = 'pid' (did you mean 'controller'?); allowed at the top"),
+        ('controller = "pid"\narith = "fixed"\nkp1 = 1.0\n[gains]\nki1 = 1.0\n',
+         "unknown top-level key 'kp1' = 1.0 (a gain or an option? they go under [gains] or [options]); "
+         "allowed at the top"),
+        ('[gains]\nkp1 = 1.0\ncontroller = "pid"\narith = "fixed"\n',
+         "'controller' is inside [gains]; a TOML key belongs to the table above it, so put controller = ... "
+         "at the top of the file, before [gains]"),
+    ],
+)
+def test_unknown_top_level_keys_and_tables_are_named(tmp_path, text, message):
+    p = tmp_path / "g.toml"
+    p.write_text(text)
+    for load in (lambda: read_gains(p), lambda: load_firmware_gains(p, None, None)):
+        with pytest.raises(ValueError) as exc:
+            load()
+        assert str(exc.value).startswith(f"{p}: {message}")
+
+
+def test_a_typod_option_is_named_with_the_nearest_valid_name(tmp_path):
+    p = write(tmp_path, PID_GOOD + "[options]\nfc_hx = 40.0\n")
+    with pytest.raises(ValueError) as exc:
+        load_firmware_gains(p, "pid", "fixed")
+    assert str(exc.value) == (f"{p}: unknown option 'fc_hx' = 40.0 for controller 'pid' (did you mean "
+                              f"'fc_hz'?); allowed: ['fc_hz', 'feedforward']")
+
+
+def test_a_file_for_another_controller_is_refused_saying_so(tmp_path):
+    p = tmp_path / "smc.toml"
+    p.write_text(SMC_FILE)
+    with pytest.raises(ValueError) as exc:
+        load_firmware_gains(p, "pid", "float")
+    assert str(exc.value) == (f"gains file {p} is for controller 'smc', the command runs 'pid': "
+                              f"pass --controller smc or another file")
+    with pytest.raises(ValueError, match="is for controller 'smc', the command runs 'flic'"):
+        load_firmware_gains(p, "flic", None)  # checked before the arith, which the caller left open
+
+
+def test_controller_and_arith_none_take_the_files(tmp_path):
+    p = tmp_path / "smc.toml"
+    p.write_text(SMC_FILE + "[options]\nphi = 0.25\n")
+    fw, gains = load_firmware_gains(p, None, None)
+    assert (fw.controller, fw.arith) == ("smc", "float")
+    assert fw.options["phi"] == 0.25 and list(gains) == [25.0, 5.0, 22.0, 3.5]
+    fw2, gains2 = load_firmware_gains(p, "smc", "float")  # explicit and consistent: the same firmware
+    assert fw2 is fw and np.array_equal(gains2, gains)
+    fw3, _ = load_firmware_gains(p, None, "float", {"phi": 0.0})  # overrides still win over the file
+    assert fw3.options["phi"] == 0.0
+
+
+def test_an_explicit_other_arith_is_refused_saying_how_to_proceed(tmp_path):
+    p = tmp_path / "smc.toml"
+    p.write_text(SMC_FILE)
+    with pytest.raises(ValueError) as exc:
+        load_firmware_gains(p, "smc", "fixed")
+    assert str(exc.value) == (
+        f"gains file {p} is for arith 'float', the command runs 'fixed': leave --arith out (or pass "
+        f"--arith float) to use the file's; to run these SI gains in 'fixed' on purpose, set "
+        f'arith = "fixed" in the file')
+    with pytest.raises(ValueError, match="is for arith 'float', the command runs 'fixed'"):
+        read_gains(p, arith="fixed")
+    p.write_text(SMC_FILE.replace('arith = "float"', 'arith = "fixed"'))  # the advised edit: now it runs
+    fw, _ = load_firmware_gains(p, "smc", "fixed")
+    assert fw.arith == "fixed"
+
+
+@pytest.mark.parametrize(
+    "head, message",
+    [('controller = "pdi"\narith = "fixed"\n',
+      "controller = 'pdi' is not known (did you mean 'pid'?); allowed: ['pid', 'flic', 'smc']"),
+     ('controller = "pid"\narith = "fixd"\n',
+      "arith = 'fixd' is not known (did you mean 'fixed'?); allowed: ['fixed', 'float']")],
+)
+def test_a_file_naming_an_unknown_controller_or_arith(tmp_path, head, message):
+    p = write(tmp_path, PID_GOOD, head=head)
+    with pytest.raises(ValueError) as exc:
+        load_firmware_gains(p, None, None)
+    assert str(exc.value) == f"{p}: {message}"
+
+
+def test_without_a_file_controller_and_arith_must_be_named():
+    fw, gains = load_firmware_gains(None, "pid", "fixed")
+    assert np.array_equal(gains, fw.default_gains) and gains is not fw.default_gains
+    with pytest.raises(ValueError, match=r"controller = None: without a gains file, name the controller"):
+        load_firmware_gains(None, None, "fixed")
+    with pytest.raises(ValueError, match=r"arith = None: without a gains file, name the arith"):
+        load_firmware_gains(None, "pid", None)
+
+
+def test_a_correct_file_loads_as_before(tmp_path):
+    """Explicit, consistent controller and arith: the firmware of the file's options, gains in order."""
+    from firmware.registry import make_firmware
+
+    p = write(tmp_path, "kd2 = 2.0\n" + PID_GOOD.replace("kd2 = 2.0\n", "") + "[options]\nfc_hz = 40\n")
+    fw, gains = load_firmware_gains(p, "pid", "fixed", {"feedforward": False})
+    assert fw is make_firmware("pid", "fixed", fc_hz=40.0, feedforward=False)
+    assert list(fw.gain_names) == PID
+    assert gains.tolist() == [120.0, 10.0, 4.5, 80.0, 5.0, 2.0] and gains.dtype == np.float64
+    assert load_firmware_gains(p, None, None, {"feedforward": False})[0] is fw
