@@ -24,18 +24,27 @@ COST_NAMES = ("mrse", "mae", "mrse+mae")  # hil.loop.COST_KINDS, without importi
 ARITHS = ("fixed", "float")
 
 
-def _payload(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-        raise argparse.ArgumentTypeError(f"--payload-kg = {text}: must be in [0, 1] kg (the study: 0 to 0.3)")
-    return value
+def _bounded(name: str, kind: type, lo: float, hi: float, unit: str = "") -> Any:
+    """argparse type: a ``kind`` (int or float) in ``[lo, hi]``, with an error naming the option."""
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--{name} = {text}: not {'an integer' if kind is int else 'a number'}") from None
+        if not (math.isfinite(value) and lo <= value <= hi):
+            span = f"[{lo}, {hi}]" if kind is int else f"[{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"--{name} = {text}: must be in {span}{unit}")
+        return value
+    return parse
 
 
-def _seconds(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and 0.0 < value <= 3600.0):
-        raise argparse.ArgumentTypeError(f"--seconds = {text}: must be in (0, 3600]")
-    return value
+_payload = _bounded("payload-kg", float, 0.0, 1.0, " kg (the study: 0 to 0.3)")
+_particles = _bounded("particles", int, 2, 10_000)
+_iterations = _bounded("iterations", int, 1, 1_000_000)
+_seed = _bounded("seed", int, 0, 2**63 - 1)
+_perturb = _bounded("perturb", int, 0, 100_000)
+_seconds = _bounded("seconds", float, 0.001, 3600.0, " s (at least one 1 ms period)")
 
 
 def _phi(text: str) -> float:
@@ -55,23 +64,34 @@ def _option_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", choices=CONTROLLERS, default="pid", help="controller (default pid)")
-    p.add_argument("--arith", choices=ARITHS, default="fixed", help="arithmetic (default fixed: IQ)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+                   help="controller (default: the --gains file's, else pid); a file for another one is "
+                        "refused")
+    p.add_argument("--arith", choices=ARITHS, default=None,
+                   help="arithmetic (default: the --gains file's, else fixed: IQ); a file for another one is "
+                        "refused")
     p.add_argument("--payload-kg", type=_payload, default=0.0, help="tip payload in kg (default 0)")
     p.add_argument("--seconds", type=_seconds, default=28.0, help="simulated time in s (default 28)")
     p.add_argument("--gains", type=Path, default=None, help="gains file (TOML); default: built-in gains")
     _option_flags(p)
 
 
-def _firmware(a: argparse.Namespace, controller: str, arith: str) -> tuple[Any, np.ndarray]:
+def _firmware(a: argparse.Namespace, controller: str | None, arith: str | None) -> tuple[Any, np.ndarray]:
     """The firmware a command runs and its SI gains (the ``--gains`` file's, else the built-in ones).
 
-    Options: the gains file's ``[options]``, overridden by ``--phi`` / ``--feedforward``; an option the
-    controller does not have, or a value outside its range, is a ValueError naming it.
+    ``controller`` / ``arith`` None: the gains file's, else pid / fixed; given, a file for another one is
+    refused. Options: the gains file's ``[options]``, overridden by ``--phi`` / ``--feedforward``; an option
+    the controller does not have, or a value outside its range, is a ValueError naming it. ``--safe-state``,
+    where the command has it, configures the image's safe state.
     """
     from tuning.gainsfile import load_firmware_gains
 
-    return load_firmware_gains(a.gains, controller, arith, _option_values(a))
+    if a.gains is None:
+        controller, arith = controller or "pid", arith or "fixed"
+    fw, gains = load_firmware_gains(a.gains, controller, arith, _option_values(a))
+    if getattr(a, "safe_state", None) is not None:
+        fw = fw.with_safe_state(a.safe_state)
+    return fw, gains
 
 
 def _option_values(a: argparse.Namespace) -> dict[str, Any]:
@@ -82,6 +102,13 @@ def _option_values(a: argparse.Namespace) -> dict[str, Any]:
     if getattr(a, "feedforward", None) is not None:
         options["feedforward"] = a.feedforward == "on"
     return options
+
+
+def _identity(fw: Any, gains: np.ndarray, payload_kg: float) -> dict[str, Any]:
+    """What every run's summary says about what ran: the same keys in simulate, hil and hil-node."""
+    return {"controller": fw.controller, "arith": fw.arith, "payload_kg": payload_kg,
+            "gains": dict(zip(fw.gain_names, map(float, gains), strict=True)), "options": dict(fw.options),
+            "safe_state": fw.safe_state, "project_version": __version__}
 
 
 def _print_summary(title: str, s: dict[str, Any]) -> None:
@@ -109,8 +136,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     fw, gains = _firmware(a, a.controller, a.arith)
     pp = PlantParams.default(payload_kg=a.payload_kg)
     trace = simulate(fw, gains, pp, a.seconds)
-    extra = {"gains": dict(zip(fw.gain_names, map(float, gains), strict=True)), "options": dict(fw.options),
-             "project_version": __version__}
+    extra = _identity(fw, gains, a.payload_kg)
     if a.out:
         summary = report.write_run(a.out, trace, pp, extra)
     else:
@@ -131,7 +157,7 @@ def cmd_tune(a: argparse.Namespace) -> int:
     from tuning.tune import tune, write_tune_outputs
 
     fw, start = _firmware(a, a.controller, a.arith)
-    bar = tqdm(total=a.iterations, desc=f"{a.optimizer} {a.controller}/{a.arith}", unit="it",
+    bar = tqdm(total=a.iterations, desc=f"{a.optimizer} {fw.controller}/{fw.arith}", unit="it",
                disable=a.quiet, file=sys.stderr)
 
     def progress(p: Any) -> None:
@@ -139,7 +165,7 @@ def cmd_tune(a: argparse.Namespace) -> int:
         bar.update(1)
 
     try:
-        tr = tune(a.controller, a.arith, a.optimizer, a.particles, a.iterations, a.seed, a.payload_kg,
+        tr = tune(fw.controller, fw.arith, a.optimizer, a.particles, a.iterations, a.seed, a.payload_kg,
                   a.seconds, screen=not a.no_screen, callback=progress,
                   start_gains=start if a.gains else None, firmware_options=fw.options, cost=a.cost)
     finally:
@@ -214,8 +240,8 @@ def cmd_export_header(a: argparse.Namespace) -> int:
     from tuning.export import write_header
     from tuning.gainsfile import read_gains
 
+    fw, gains = _firmware(a, None, a.arith)
     g = read_gains(a.gains)
-    fw, gains = _firmware(a, g.controller, a.arith or g.arith)
     meta = dict(g.meta)
     meta.setdefault("project_version", __version__)
     out = a.out or Path(f"gains_{fw.controller}_{fw.arith}.h")
@@ -229,20 +255,57 @@ def _can_kwargs(a: argparse.Namespace) -> dict[str, Any]:
             "seed": a.seed, "log": a.log}
 
 
+FAULT_RATES = ("drop", "corrupt", "duplicate", "delay", "reorder")
+
+
+def _fault_config(a: argparse.Namespace) -> Any:
+    """The random frame faults of ``--drop`` ... ``--reorder`` (each already checked in [0, 1]), or None."""
+    from hil.faults import FaultConfig
+
+    rates = {name: getattr(a, name) for name in FAULT_RATES}
+    return FaultConfig(**rates) if any(rates.values()) else None
+
+
+def _stopped_early(command: str, summary: dict[str, Any]) -> int:
+    """Exit code 3 with one line on stderr when the run stopped early (lost peer, overload), else 0."""
+    from hil.canrun import stop_message
+
+    message = stop_message(summary)
+    if message is None:
+        return 0
+    print(f"dsptwin {command}: stopped: {message}", file=sys.stderr)
+    return 3
+
+
 def cmd_hil(a: argparse.Namespace) -> int:
     from hil.canrun import run_can
-    from hil.faults import FaultConfig
     from plant.robot import PlantParams
     from tuning import report
 
     fw, gains = _firmware(a, a.controller, a.arith)
     pp = PlantParams.default(payload_kg=a.payload_kg)
-    faults = None
-    if a.drop > 0:
-        faults = {"firmware": FaultConfig(drop=a.drop), "plant": FaultConfig(drop=a.drop)}
+    config = _fault_config(a)
+    faults = {"firmware": config, "plant": config} if config is not None else None
+    scenario_kwargs: dict[str, Any] = {}
+    if a.scenario is not None:
+        from hil.scenario import load_scenario
+
+        sc = load_scenario(a.scenario)
+        if not a.json:
+            for line in sc.describe():
+                print(f"  scenario: {line}", file=sys.stderr)
+        for warning in sc.check(a.seconds):
+            print(f"dsptwin hil: warning: {warning}", file=sys.stderr)
+        scenario_kwargs = {"windows": sc.windows(a.seconds), "clear_fault_at": sc.clear_times(a.seconds),
+                           "junk": sc.burst_count if sc.has_burst else None}
+    if a.out:
+        from hil.files import check_writable
+
+        check_writable(a.out)
     res = run_can(fw, gains, pp, a.seconds, faults=faults, overrun_budget=a.overrun_budget,
-                  rt_priority=a.rt_priority, **_can_kwargs(a))
+                  rt_priority=a.rt_priority, **scenario_kwargs, **_can_kwargs(a))
     summary = dict(res.summary)
+    summary.update(_identity(fw, gains, a.payload_kg))
     if res.trace is not None and len(res.trace.t):
         summary.update(report.trace_metrics(res.trace, pp).to_dict())
         summary["true_link"] = report.true_link_summary(res.trace, pp)
@@ -257,7 +320,7 @@ def cmd_hil(a: argparse.Namespace) -> int:
         _print_summary(f"hil {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
                        f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
         _print_can_summary(summary)
-    return 0
+    return _stopped_early("hil", summary)
 
 
 def _print_can_summary(s: dict[str, Any]) -> None:
@@ -282,18 +345,72 @@ def _print_can_summary(s: dict[str, Any]) -> None:
         print(f"  {'received by ' + node:<20} " + ", ".join(parts))
     events = wd.get("firmware_events", []) + wd.get("plant_events", [])
     print(f"  {'watchdog':<20} {len(events)} events, {wd.get('encoder_periods_missed', 0)} encoder periods "
-          f"missed, {wd.get('clear_requests', 0)} clear requests ({wd.get('clears_refused', 0)} refused)")
+          f"missed, {wd.get('clear_requests', 0)} clear requests ({wd.get('clears_refused', 0)} refused), "
+          f"safe state {wd.get('safe_state')}")
+    travel = s.get("after_latch_travel_deg")
+    if travel is not None:
+        print(f"  {'after the latch':<20} links moved {travel[0]:.2f} deg, {travel[1]:.2f} deg in the first "
+              f"second")
+
+
+def _node_trace(role: str, res: Any) -> Any:
+    """What one node of a two-process run can reconstruct of the run's trace.
+
+    The firmware node has its ISR's debug outputs (desired and measured angles, voltages, fault flags) but
+    not the true arm; the plant node has the true arm, and the desired angles recomputed with the firmware's
+    own on-chip trajectory (the same float32 kernel, tick by tick), but not what the ISR measured.
+    """
+    from firmware.model import MODEL
+    from firmware.trajectory import reference
+    from hil.loop import Trace
+
+    if role == "firmware":
+        dbg = res.extra["dbg"].astype(np.float64)
+        n = dbg.shape[0]
+        return Trace(t=np.arange(n) * 1e-3, q_des=dbg[:, 0:2].copy(), q_true=np.full((n, 2), np.nan),
+                     q_meas=dbg[:, 2:4].copy(), volts=dbg[:, 4:6].copy(), fault=dbg[:, 6].astype(np.int64))
+    tr = res.trace
+    tr.q_des = np.array([reference(MODEL, k)[:2] for k in range(len(tr.t))], np.float64).reshape(-1, 2)
+    return tr
 
 
 def cmd_hil_node(a: argparse.Namespace) -> int:
+    from hil.bus import check_cross_process
     from hil.canrun import run_node
     from plant.robot import PlantParams
+    from tuning import report
 
+    check_cross_process(a.interface, a.channel)  # a bus of this process only would wait for a peer in vain
     fw, gains = _firmware(a, a.controller, a.arith)
-    res = run_node(a.role, fw, gains, PlantParams.default(payload_kg=a.payload_kg), a.seconds,
-                   startup_timeout_s=a.startup_timeout, **_can_kwargs(a))
-    print(json.dumps(res.summary, default=str) if a.json else json.dumps(res.summary, indent=2, default=str))
-    return 0
+    if a.out:
+        from hil.files import check_writable
+
+        check_writable(a.out)
+    pp = PlantParams.default(payload_kg=a.payload_kg)
+    res = run_node(a.role, fw, gains, pp, a.seconds, faults=_fault_config(a),
+                   startup_timeout_s=a.startup_timeout, peer_timeout_s=a.peer_timeout, **_can_kwargs(a))
+    summary = dict(res.summary)
+    summary.update(_identity(fw, gains, a.payload_kg))
+    trace = _node_trace(a.role, res)
+    if len(trace.t):
+        if a.role == "firmware":  # the study's metrics: desired vs measured, as the firmware sees them
+            summary.update(report.trace_metrics(trace, pp).to_dict())
+        else:  # what only the plant sees: the true links against the desired motion
+            summary["true_link"] = report.true_link_summary(trace, pp)
+    summary = report.json_ready(summary)
+    if a.out:
+        with report.atomic_dir(a.out) as tmp:
+            report.write_json(tmp / "summary.json", summary)
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        transport = summary.get("transport", {})
+        _print_summary(f"hil-node {a.role}: {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
+                       f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
+        if "true_link" in summary:
+            _print_summary("  true links (plant side):", summary["true_link"])
+        _print_can_summary(summary)
+    return _stopped_early("hil-node", summary)
 
 
 def cmd_bus_load(a: argparse.Namespace) -> int:
@@ -303,14 +420,28 @@ def cmd_bus_load(a: argparse.Namespace) -> int:
     return 0
 
 
+def _fault_options(p: argparse.ArgumentParser) -> None:
+    """Random faults on the frames each node sends (both nodes in ``hil``, this node in ``hil-node``)."""
+    for name, what in (("drop", "dropped"), ("corrupt", "corrupted (one bit flipped)"),
+                       ("duplicate", "sent twice"), ("delay", "delayed by 2 ms"),
+                       ("reorder", "held back behind the next frame")):
+        p.add_argument(f"--{name}", type=_bounded(name, float, 0.0, 1.0, " (a probability)"), default=0.0,
+                       metavar="P",
+                       help=f"probability in [0, 1] that a frame is {what} (default 0)")
+    p.add_argument("--safe-state", choices=("brake", "coast"), default=None,
+                   help="the driver state while a fault is latched and on the driver's command timeout: "
+                        "brake (default: shorted armatures hold the vertical arm back) or coast (bridge off)")
+
+
 def _can_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, as fast as possible) or realtime (wall-clock 1 kHz)")
     p.add_argument("--interface", default="auto",
                    help="python-can interface: auto (vcan0 if up, else virtual), socketcan, virtual, pcan...")
     p.add_argument("--channel", default=None, help="bus channel (e.g. vcan0, PCAN_USBBUS1)")
-    p.add_argument("--bitrate", type=int, default=1_000_000, help="bit rate (default 1 Mbit/s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of fault injection and sensor noise")
+    p.add_argument("--bitrate", type=_bounded("bitrate", int, 10_000, 1_000_000, " bit/s"), default=1_000_000,
+                   help="bit rate (default 1 Mbit/s)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of fault injection and sensor noise")
     p.add_argument("--log", type=Path, default=None, help="write every frame (.blf, .asc, .log candump)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -321,18 +452,36 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"dsptwin {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("simulate", help="run the 28 s task on the direct loop and print the metrics")
+    p = sub.add_parser(
+        "simulate", help="run the 28 s task on the direct loop and print the metrics",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run the firmware (ISR + controller, IQ or float32) against the plant in one process, "
+                    "without CAN, over the study's task (4 s approach, three 8 s circles), and print the "
+                    "tracking metrics (MRSE, MAE, end-effector errors, voltages).",
+        epilog="examples:\n"
+               "  dsptwin simulate --controller pid --arith fixed --payload-kg 0.2 --out runs/pid\n"
+               "  dsptwin simulate --gains runs/tune-pid/gains.toml --json")
     _common(p)
     p.add_argument("--out", type=Path, default=None, help="directory for trace CSV, JSON and PNG plots")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("tune", help="tune the gains by PSO (or DE / GA) on the batched direct loop")
+    p = sub.add_parser(
+        "tune", help="tune the gains by PSO (or DE / GA) on the batched direct loop",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Tune one controller's gains offline: every particle is a full closed-loop run of the "
+                    "task on the compiled direct loop (batched over the swarm), the cost is MRSE (or MAE), "
+                    "linearised-unstable gain sets are screened out first. The best gains leave as a gains "
+                    "file and a C header.",
+        epilog="examples:\n"
+               "  dsptwin tune --controller pid --particles 30 --iterations 100 --out runs/tune-pid\n"
+               "  dsptwin tune --controller smc --optimizer de --cost mae --seed 2 --quiet --json")
     _common(p)
-    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default="pso")
-    p.add_argument("--particles", type=int, default=30, help="swarm / population size (default 30)")
-    p.add_argument("--iterations", type=int, default=100, help="iteration budget (default 100)")
-    p.add_argument("--seed", type=int, default=1, help="seed (same seed, same result)")
+    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default="pso",
+                   help="optimiser: pso (default, the study's), de or ga (comparators)")
+    p.add_argument("--particles", type=_particles, default=30, help="swarm / population size (default 30)")
+    p.add_argument("--iterations", type=_iterations, default=100, help="iteration budget (default 100)")
+    p.add_argument("--seed", type=_seed, default=1, help="seed (same seed, same result)")
     p.add_argument("--no-screen", action="store_true", help="do not reject linearised-unstable gains")
     p.add_argument("--cost", choices=tuple(COST_NAMES), default="mrse",
                    help="tuning cost: mrse (eq. 28a, default), mae (eq. 28b) or mrse+mae (their sum); "
@@ -354,15 +503,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="firmware arithmetic (default fixed: IQ)")
     p.add_argument("--payloads", type=_payload_list, default=(0.0, 0.1, 0.2, 0.3),
                    help="tip payloads in kg, comma-separated (default 0,0.1,0.2,0.3)")
-    p.add_argument("--particles", type=int, default=30, help="PSO swarm size per controller (default 30)")
-    p.add_argument("--iterations", type=int, default=100, help="PSO iterations per controller (default 100)")
-    p.add_argument("--seed", type=int, default=1, help="seed of PSO (and, +1, of the perturbed plants)")
+    p.add_argument("--particles", type=_particles, default=30,
+                   help="PSO swarm size per controller (default 30)")
+    p.add_argument("--iterations", type=_iterations, default=100,
+                   help="PSO iterations per controller (default 100)")
+    p.add_argument("--seed", type=_seed, default=1, help="seed of PSO (and, +1, of the perturbed plants)")
     p.add_argument("--cost", choices=COST_NAMES, default="mrse", help="tuning cost (default mrse)")
     p.add_argument("--seconds", type=_seconds, default=28.0, help="simulated time per run (default 28 s)")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="reuse gains_<controller>_<arith>.toml from this folder (e.g. an earlier --out) "
                         "instead of tuning")
-    p.add_argument("--perturb", type=int, default=0,
+    p.add_argument("--perturb", type=_perturb, default=0,
                    help="also evaluate on N plants drawn within plant/defaults.toml's ranges (default 0)")
     _option_flags(p)
     p.add_argument("--out", type=Path, default=None,
@@ -371,33 +522,75 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_study)
 
-    p = sub.add_parser("export-header", help="write a C header of the gains in a gains file")
+    p = sub.add_parser(
+        "export-header", help="write a C header of the gains in a gains file",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Encode a gains file's SI gains for the firmware (IQ constants or float32, with the "
+                    "controller's options) and write them as a C header that firmware/c compiles against.",
+        epilog="example:\n  dsptwin export-header --gains runs/tune-pid/gains.toml --out runs/gains_pid.h")
     p.add_argument("--gains", type=Path, required=True, help="gains file (TOML)")
-    p.add_argument("--arith", choices=ARITHS, default=None, help="override the file's arithmetic")
+    p.add_argument("--arith", choices=ARITHS, default=None,
+                   help="arithmetic (default: the file's); a file for another one is refused")
     p.add_argument("--out", type=Path, default=None, help="header path (default gains_<ctl>_<arith>.h)")
     _option_flags(p)
     p.set_defaults(func=cmd_export_header)
 
-    p = sub.add_parser("hil", help="run firmware and plant nodes over CAN in one process")
+    p = sub.add_parser(
+        "hil", help="run firmware and plant nodes over CAN in one process",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The HIL loop: the firmware node and the plant node exchange the frames of "
+                    "hil/dsptwin.dbc over a python-can bus (vcan0 when it is up, else python-can's virtual "
+                    "bus), in lockstep (deterministic, equals the direct loop bit for bit) or at 1 kHz wall "
+                    "clock, with random frame faults, timed fault scenarios and a frame log. Exit code 3 "
+                    "when a real-time run stops on overload.",
+        epilog="examples:\n"
+               "  dsptwin hil --interface socketcan --channel vcan0 --mode realtime --log runs/run.blf\n"
+               "  dsptwin hil --drop 0.05 --json\n"
+               "  dsptwin hil --seconds 4 --scenario examples/scenarios/encoder_loss.toml")
     _common(p)
     _can_options(p)
-    p.add_argument("--drop", type=float, default=0.0, help="random frame drop probability on both nodes")
-    p.add_argument("--overrun-budget", type=int, default=None,
-                   help="realtime: overruns tolerated before the run stops (default 0.1 %% of the ticks)")
-    p.add_argument("--rt-priority", type=int, default=None,
+    _fault_options(p)
+    p.add_argument("--scenario", type=Path, default=None,
+                   help="timed fault events (TOML: encoder_loss, pwm_loss, plant_stop, firmware_stop, burst, "
+                        "clear_fault), see examples/scenarios/")
+    p.add_argument("--overrun-budget", type=_bounded("overrun-budget", int, 0, 10**9), default=None,
+                   help="realtime: overruns tolerated before the run stops, exit code 3 (default 0.1 %% of "
+                        "the ticks)")
+    p.add_argument("--rt-priority", type=_bounded("rt-priority", int, 1, 99), default=None,
                    help="realtime: run under SCHED_FIFO at this priority (1..99) where the OS allows it")
     p.add_argument("--out", type=Path, default=None, help="directory for summary.json")
     p.set_defaults(func=cmd_hil)
 
-    p = sub.add_parser("hil-node", help="run one node (firmware or plant) on a CAN bus")
-    p.add_argument("role", choices=("firmware", "plant"))
+    p = sub.add_parser(
+        "hil-node", help="run one node (firmware or plant) on a CAN bus",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run one node of the HIL loop in this process; the other runs in another process or "
+                    "on real hardware on the same bus (socketcan, udp_multicast, or an adapter: not "
+                    "python-can's in-process virtual bus). A node whose peer is silent for --peer-timeout "
+                    "puts the drive in its safe state and exits with code 3.",
+        epilog="example (two terminals):\n"
+               "  dsptwin hil-node plant --interface socketcan --channel vcan0\n"
+               "  dsptwin hil-node firmware --interface socketcan --channel vcan0")
+    p.add_argument("role", choices=("firmware", "plant"), help="which node this process runs")
     _common(p)
     _can_options(p)
-    p.add_argument("--startup-timeout", type=float, default=20.0, help="how long to wait for the peer (s)")
+    _fault_options(p)
+    p.add_argument("--startup-timeout", type=_bounded("startup-timeout", float, 0.001, 3600.0, " s"),
+                   default=20.0, help="how long to wait for the peer to come up (s, default 20)")
+    p.add_argument("--out", type=Path, default=None, help="directory for this node's summary.json")
+    p.add_argument("--peer-timeout", type=_bounded("peer-timeout", float, 0.001, 3600.0, " s"), default=0.5,
+                   help="silence after which the peer counts as lost: the drive goes to its safe state and "
+                        "the node exits with code 3 (s, default 0.5)")
     p.set_defaults(func=cmd_hil_node)
 
-    p = sub.add_parser("bus-load", help="print the protocol's bus load (worst-case bit stuffing)")
-    p.add_argument("--bitrate", type=int, default=1_000_000)
+    p = sub.add_parser(
+        "bus-load", help="print the protocol's bus load (worst-case bit stuffing)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Bits per frame (classic CAN, 11-bit IDs, worst-case stuffing) times the frame rates of "
+                    "the protocol, as a fraction of the bit rate.",
+        epilog="example:\n  dsptwin bus-load --bitrate 500000")
+    p.add_argument("--bitrate", type=_bounded("bitrate", int, 10_000, 1_000_000, " bit/s"), default=1_000_000,
+                   help="bit rate (default 1 Mbit/s)")
     p.set_defaults(func=cmd_bus_load)
     return ap
 

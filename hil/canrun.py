@@ -15,6 +15,7 @@ import io
 import json
 import math
 import sys
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,10 +32,13 @@ from hil.loop import Trace, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode
 from hil.pacing import Lockstep, Realtime
 from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, load_database
+from hil.scenario import burst_frames
 from plant.robot import PlantParams
 
 MODES = ("lockstep", "realtime")
 ROLES = ("firmware", "plant")
+PEER_TIMEOUT_S = 0.5
+"""Default silence (s) after which a one-node-per-process run declares its peer lost (:func:`run_node`)."""
 
 
 @dataclass
@@ -93,26 +97,31 @@ class _Host:
         self.by_dlc: dict[int, int] = {}
         self.clear = FrameCodec(load_database().get_message_by_frame_id(CLEAR_FAULT_ID))
         self.clears_sent = 0
+        self.junk_sent = 0
 
     def drain(self, t: float, timeout: float = 0.0) -> None:
-        bus, writer = self.bus, self.writer
-        while (msg := bus.recv(timeout)) is not None:
-            fid = msg.arbitration_id
-            self.by_id[fid] = self.by_id.get(fid, 0) + 1
-            self.by_dlc[msg.dlc] = self.by_dlc.get(msg.dlc, 0) + 1
-            if writer is not None:
-                msg.timestamp = t
-                writer(msg)
+        while (msg := self.bus.recv(timeout)) is not None:
+            self._count(t, msg)
+
+    def send_junk(self, t: float, frames: list[can.Message]) -> None:
+        """Put junk frames on the bus (a scenario's ``burst``); counted and logged like the others."""
+        for msg in frames:
+            self.bus.send(msg)
+            self.junk_sent += 1
+            self._count(t, msg)
+
+    def _count(self, t: float, msg: can.Message) -> None:
+        self.by_id[msg.arbitration_id] = self.by_id.get(msg.arbitration_id, 0) + 1
+        self.by_dlc[msg.dlc] = self.by_dlc.get(msg.dlc, 0) + 1
+        if self.writer is not None:
+            msg.timestamp = t
+            self.writer(msg)
 
     def send_clear(self, t: float) -> None:
         msg = self.clear.encode(Key=CLEAR_KEY)
         self.bus.send(msg)
         self.clears_sent += 1
-        self.by_id[CLEAR_FAULT_ID] = self.by_id.get(CLEAR_FAULT_ID, 0) + 1
-        self.by_dlc[msg.dlc] = self.by_dlc.get(msg.dlc, 0) + 1
-        if self.writer is not None:
-            msg.timestamp = t
-            self.writer(msg)
+        self._count(t, msg)
 
     def close(self) -> None:
         if self.writer is not None:
@@ -135,7 +144,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             windows: Mapping[str, Sequence[Window]] | None = None, sensor_faults: Iterable[SensorFault] = (),
             seed: int = 0, log: str | Path | None = None, clear_fault_at: Iterable[float] = (),
             cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
-            rx_timeout_s: float | None = None, rt_priority: int | None = None) -> CanRun:
+            rx_timeout_s: float | None = None, rt_priority: int | None = None,
+            junk: Callable[[float], int] | None = None) -> CanRun:
     """Run firmware node and plant node in one process over one bus configuration.
 
     Parameters
@@ -174,12 +184,18 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         and 0.4 periods in real time).
     rt_priority : int, optional
         Realtime mode: SCHED_FIFO at this priority when permitted (see :class:`hil.pacing.Realtime`).
+    junk : callable, optional
+        ``junk(t) -> n``: the host puts ``n`` random frames (:func:`hil.scenario.burst_frames`) on the bus
+        in the period starting at ``t``, before the firmware reads its ENCODER frame (a scenario's burst).
+
+    The firmware's safe state (``fw.safe_state``) is also the plant driver's state on its command timeout.
 
     Returns
     -------
     CanRun
-        Summary (frames sent/received/dropped/invalid per ID and reason, bus load, pacing, watchdog events)
-        and the trace (same fields as :func:`hil.loop.simulate`).
+        Summary (frames sent/received/dropped/invalid per ID and reason, bus load, pacing, watchdog events,
+        and ``after_latch_travel_deg`` when a fault latched: :meth:`hil.loop.Trace.after_latch_travel`) and
+        the trace (same fields as :func:`hil.loop.simulate`).
     """
     _check_mode(mode)
     plant_params = plant_params or PlantParams.default()
@@ -192,7 +208,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             raise ValueError(f"fault target {key!r}: allowed {ROLES}")
     iface, chan = resolve(interface, channel)
     timeout = _rx_timeout(iface, mode, rx_timeout_s, dt)
-    ss_fw, ss_pl, ss_sensor = np.random.SeedSequence(seed).spawn(3)
+    ss_fw, ss_pl, ss_sensor, ss_junk = np.random.SeedSequence(seed).spawn(4)
+    junk_rng = np.random.default_rng(ss_junk)
     now = [0.0]
 
     def clock() -> float:
@@ -209,7 +226,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         fwn = FirmwareNode(fw_bus, fw, gains, n_record=n, dt=dt)
         sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
         pln = PlantNode(pl_bus, plant_params, fw.tbprd, n_record=n,
-                        cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors)
+                        cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors,
+                        safe_state=fw.safe_state)
         clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
         pacer = Realtime(n, dt, overrun_budget, rt_priority=rt_priority) if mode == "realtime" else Lockstep()
         ticks, stopped = 0, "completed"
@@ -222,6 +240,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 if k in clear_ticks:
                     host.send_clear(t)
                 pln.send_counts(k)
+                if junk is not None and (n_junk := junk(t)) > 0:
+                    host.send_junk(t, burst_frames(junk_rng, n_junk))
                 fwn.step(k, timeout)
                 pln.step(k, timeout)
                 host.drain(t)
@@ -249,10 +269,15 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             "pacing": pacer.summary(ticks),
             "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
                          "encoder_periods_missed": fwn.missed, **fwn.clear_summary(),
-                         "status_frames": len(pln.status_log)},
+                         "status_frames": len(pln.status_log), "safe_state": fw.safe_state},
         }
-        return CanRun(summary, _trace(fwn, pln, ticks, dt), pln.record_counts[:ticks].copy(),
-                      {"firmware": fwn, "plant": pln})
+        if junk is not None:
+            summary["frames"]["sent"]["junk"] = host.junk_sent
+        trace = _trace(fwn, pln, ticks, dt)
+        travel = trace.after_latch_travel() if trace is not None else None
+        if travel is not None:
+            summary["after_latch_travel_deg"] = [math.degrees(x) for x in travel]
+        return CanRun(summary, trace, pln.record_counts[:ticks].copy(), {"firmware": fwn, "plant": pln})
     finally:
         if host is not None:
             host.close()  # idempotent; on a failure the log file is complete up to it
@@ -266,13 +291,22 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
              faults: FaultConfig | None = None, windows: Sequence[Window] = (),
              sensor_faults: Iterable[SensorFault] = (), seed: int = 0, log: str | Path | None = None,
              cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
-             rx_timeout_s: float | None = None, startup_timeout_s: float = 20.0) -> CanRun:
+             rx_timeout_s: float | None = None, startup_timeout_s: float = 20.0,
+             peer_timeout_s: float = PEER_TIMEOUT_S) -> CanRun:
     """Run one node (``"firmware"`` or ``"plant"``) in this process; the other runs elsewhere on the bus.
 
     The plant paces the loop (lockstep: it waits for each PWM frame; realtime: its own 1 kHz clock) after the
     firmware's first STATUS frame; the firmware answers each ENCODER frame. Parameters as :func:`run_can`;
     ``log`` writes the frames this node sends and receives; ``startup_timeout_s`` bounds the wait for the
     peer.
+
+    A lost peer. Once running, a node that has received no valid frame from its peer for ``peer_timeout_s``
+    (wall-clock seconds; default :data:`PEER_TIMEOUT_S`) stops with ``stopped = "peer_lost"`` and a
+    ``peer_lost`` entry naming the silent node. Before stopping, the firmware runs its ISR without samples
+    until the watchdog latches (at most ``WATCHDOG_TICKS`` periods, without waiting), so its last PWM frames
+    command the safe state; the plant's driver enters its safe state (``fw.safe_state``), as on its own
+    command timeout. In lockstep each period waits at most ``peer_timeout_s / 4`` for the peer's frame (a
+    frame lost on the bus costs one missed period, not the run); ``rx_timeout_s`` overrides that wait.
 
     Returns
     -------
@@ -283,13 +317,17 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     if role not in ROLES:
         raise ValueError(f"role = {role!r}: allowed {ROLES}")
     _check_mode(mode)
+    if not (isinstance(peer_timeout_s, int | float) and math.isfinite(peer_timeout_s) and peer_timeout_s > 0):
+        raise ValueError(f"peer_timeout_s = {peer_timeout_s!r}: must be a finite number > 0 s")
     plant_params = plant_params or PlantParams.default()
     dt = plant_params.dt
     n = n_ticks_of(seconds, dt)
     iface, chan = resolve(interface, channel)
-    # Lockstep across processes: wait long for the peer's frame (an emulated VM is ~100x slower).
-    timeout = _rx_timeout(iface, mode, rx_timeout_s, dt) if rx_timeout_s is not None or mode == "realtime" \
-        else 10.0
+    if rx_timeout_s is not None or mode == "realtime":
+        timeout = _rx_timeout(iface, mode, rx_timeout_s, dt)
+    else:
+        timeout = peer_timeout_s / 4.0  # lockstep across processes: silence beyond it is a missed period
+    peer = "plant" if role == "firmware" else "firmware"
     ss_bus, ss_sensor = np.random.SeedSequence(seed).spawn(2)
     now = [0.0]
     raw = open_bus(iface, chan, bitrate)
@@ -301,27 +339,18 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
         if writer is not None:
             bus = outer = _LoggingBus(bus, writer, now)
         pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" and role == "plant" else Lockstep()
-        stopped, ticks = "completed", 0
+        stopped, ticks, lost = "completed", 0, None
         if role == "plant":
             sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
             node = PlantNode(bus, plant_params, fw.tbprd, n_record=n, sensor_faults=sensors,
-                             cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt))
+                             cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), safe_state=fw.safe_state)
             if not node.await_peer(startup_timeout_s):
                 raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
                                    f"within {startup_timeout_s} s")
-            pacer.start()
-            try:
-                for k in range(n):
-                    now[0] = k * dt
-                    pacer.wait(k)
-                    node.send_counts(k)
-                    node.step(k, timeout)
-                    ticks = k + 1
-                    if not pacer.done(k):
-                        stopped = "overload"
-                        break
-            finally:
-                pacer.stop()
+
+            def period(k: int) -> bool:
+                node.send_counts(k)
+                return node.step(k, timeout)
         else:
             node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt)
             if not node.await_peer(startup_timeout_s):
@@ -329,14 +358,30 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                                    f"within {startup_timeout_s} s")
             sync = mode == "lockstep"
             fw_timeout = timeout if sync else 1.5 * dt
-            pacer.start()
-            try:
-                for k in range(n):
-                    now[0] = k * dt
-                    node.step(k, fw_timeout, sync=sync)
-                    ticks = k + 1
-            finally:
-                pacer.stop()
+
+            def period(k: int) -> bool:
+                return node.step(k, fw_timeout, sync=sync)
+        pacer.start()
+        heard = time.perf_counter()
+        try:
+            for k in range(n):
+                now[0] = k * dt
+                pacer.wait(k)
+                if period(k):
+                    heard = time.perf_counter()
+                ticks = k + 1
+                silence = time.perf_counter() - heard
+                if silence > peer_timeout_s:
+                    stopped = "peer_lost"
+                    lost = {"silent_node": peer, "tick": k, "t_s": k * dt, "silence_s": silence,
+                            "peer_timeout_s": peer_timeout_s}
+                    ticks = node.enter_safe_state(k + 1)
+                    break
+                if not pacer.done(k):
+                    stopped = "overload"
+                    break
+        finally:
+            pacer.stop()
         if isinstance(bus, FaultyBus):
             bus.flush_held()
         summary = {
@@ -346,8 +391,10 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: bus}),
             "bus": {"load_protocol": bus_load(protocol_frames().values())},
             "pacing": pacer.summary(ticks),
-            "watchdog": {f"{role}_events": node.events},
+            "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},
         }
+        if lost is not None:
+            summary["peer_lost"] = lost
         if role == "plant":
             trace = Trace(t=np.arange(ticks) * dt, q_des=np.full((ticks, 2), np.nan),
                           q_true=node.record_q[:ticks].copy(), q_meas=np.full((ticks, 2), np.nan),
@@ -361,6 +408,23 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
         if writer is not None:
             writer.stop()
         outer.shutdown()
+
+
+def stop_message(summary: Mapping[str, object]) -> str | None:
+    """One line saying why a run stopped early (a lost peer, an overload), or None when it completed."""
+    stopped = summary.get("stopped")
+    if stopped == "peer_lost":
+        lost = summary["peer_lost"]
+        return (f"the {lost['silent_node']} node went silent: no valid frame for {lost['silence_s']:.2f} s "
+                f"(limit {lost['peer_timeout_s']:g} s) at t = {lost['t_s']:.3f} s; the "
+                f"{summary.get('role', 'other')} node put the drive in its safe state "
+                f"({summary['watchdog']['safe_state']}) and stopped")
+    if stopped == "overload":
+        pacing = summary.get("pacing", {})
+        return (f"real-time overload: {pacing.get('overruns')} overruns exceeded the budget of "
+                f"{pacing.get('overrun_budget')} after {summary.get('ticks')} ticks (raise --overrun-budget, "
+                f"or run --mode lockstep)")
+    return None
 
 
 class _LoggingBus(can.BusABC):
@@ -415,11 +479,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bitrate", type=int, default=1_000_000)
     ap.add_argument("--log", default=None)
     ap.add_argument("--startup-timeout", type=float, default=20.0)
+    ap.add_argument("--peer-timeout", type=float, default=PEER_TIMEOUT_S)
+    ap.add_argument("--safe-state", choices=("brake", "coast"), default="brake")
     ap.add_argument("--out", default=None, help="prefix: writes <out>.json and <out>.npz")
     a = ap.parse_args(argv)
-    res = run_node(a.role, make_firmware(a.controller, a.arith), seconds=a.seconds, mode=a.mode,
-                   interface=a.interface, channel=a.channel, bitrate=a.bitrate, log=a.log,
-                   startup_timeout_s=a.startup_timeout)
+    fw = make_firmware(a.controller, a.arith).with_safe_state(a.safe_state)
+    res = run_node(a.role, fw, seconds=a.seconds, mode=a.mode, interface=a.interface, channel=a.channel,
+                   bitrate=a.bitrate, log=a.log, startup_timeout_s=a.startup_timeout,
+                   peer_timeout_s=a.peer_timeout)
     if a.out:
         out = Path(a.out)
         _write_json(out.with_suffix(".json"), res.summary)
@@ -427,6 +494,10 @@ def main(argv: list[str] | None = None) -> int:
         _save_npz(out.with_suffix(".npz"), **arrays)
     json.dump(res.summary, sys.stdout, indent=2, default=str)
     print()
+    message = stop_message(res.summary)
+    if message is not None:  # the results are written: now say why the run ended early
+        print(f"hil.canrun {a.role}: stopped: {message}", file=sys.stderr)
+        return 3
     return 0
 
 

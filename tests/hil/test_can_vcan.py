@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +59,9 @@ def test_lockstep_over_vcan0_equals_direct(fw, direct) -> None:
 
 def test_two_processes_over_vcan0_equal_direct(direct, tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # the emulated VM is ~100x slower than the host: a generous silence limit keeps every period in step
     base = [sys.executable, "-m", "hil.canrun", "--seconds", str(SECONDS), "--interface", "socketcan",
-            "--channel", VCAN, "--startup-timeout", "120"]
+            "--channel", VCAN, "--startup-timeout", "120", "--peer-timeout", "10"]
     fw_p = subprocess.Popen([*base, "firmware", "--out", str(tmp_path / "fw")], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     pl_p = subprocess.Popen([*base, "plant", "--out", str(tmp_path / "plant")], cwd=ROOT, env=env,
@@ -74,3 +76,35 @@ def test_two_processes_over_vcan0_equal_direct(direct, tmp_path: Path) -> None:
     assert np.array_equal(dbg[:, 0:2], direct.q_des) and np.array_equal(dbg[:, 4:6], direct.volts)
     summary = json.loads((tmp_path / "fw.json").read_text())
     assert summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == round(SECONDS * 1e3)
+
+
+@pytest.mark.parametrize("dying", ["plant", "firmware"])
+def test_two_processes_a_dying_peer_is_detected(tmp_path: Path, dying: str) -> None:
+    """One node stops answering after 1 s of a 28 s run (its process exits); the other must exit with code 3
+    within the peer timeout (plus the VM's slowness), naming the silent node, instead of waiting for hours."""
+    survivor = "plant" if dying == "firmware" else "firmware"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    peer_timeout = 2.0
+    base = [sys.executable, "-m", "hil.canrun", "--interface", "socketcan", "--channel", VCAN,
+            "--startup-timeout", "120", "--peer-timeout", str(peer_timeout)]
+    procs = {role: subprocess.Popen([*base, role, "--seconds", "1.0" if role == dying else "28.0", "--out",
+                                     str(tmp_path / role)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+             for role in (survivor, dying)}
+    t_dead = t_exit = None
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and t_exit is None:
+        if t_dead is None and procs[dying].poll() is not None:
+            t_dead = time.monotonic()
+        if procs[survivor].poll() is not None:
+            t_exit = time.monotonic()
+        time.sleep(0.01)
+    outs = {role: p.communicate(timeout=60) for role, p in procs.items()}
+    assert procs[dying].returncode == 0, outs[dying][1]
+    assert procs[survivor].returncode == 3, outs[survivor][1]
+    assert f"the {dying} node went silent" in outs[survivor][1]
+    summary = json.loads((tmp_path / f"{survivor}.json").read_text())
+    assert summary["stopped"] == "peer_lost" and summary["peer_lost"]["silent_node"] == dying
+    delay = t_exit - (t_dead if t_dead is not None else t_exit)
+    print(f"{dying} exited; {survivor} exited {delay:.2f} s later (peer timeout {peer_timeout} s)")
+    assert delay < peer_timeout + 10.0
