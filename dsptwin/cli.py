@@ -133,6 +133,10 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     from plant.robot import PlantParams
     from tuning import report
 
+    if a.out:
+        from hil.files import check_writable
+
+        check_writable(a.out, "simulate")
     fw, gains = _firmware(a, a.controller, a.arith)
     pp = PlantParams.default(payload_kg=a.payload_kg)
     trace = simulate(fw, gains, pp, a.seconds)
@@ -151,48 +155,119 @@ def cmd_simulate(a: argparse.Namespace) -> int:
     return 0
 
 
+#: The tune settings with an option of their own; None (not given) means tune()'s default, or with --resume
+#: the saved value.
+TUNE_SETTINGS = ("optimizer", "particles", "iterations", "seed", "payload_kg", "seconds", "cost")
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    """SIGTERM handler of ``tune``: stop as Ctrl-C does, so the best gains so far are saved."""
+    raise KeyboardInterrupt
+
+
+def _tune_settings(a: argparse.Namespace) -> dict[str, Any]:
+    """The :func:`tuning.tune.tune` settings the command line gives (with --resume, compared to the saved)."""
+    given = {k: getattr(a, k) for k in TUNE_SETTINGS if getattr(a, k) is not None}
+    if a.no_screen:
+        given["screen"] = False
+    if a.resume is None or a.gains is not None:
+        fw, start = _firmware(a, a.controller, a.arith)
+        given.update(controller=fw.controller, arith=fw.arith, firmware_options=fw.options)
+        if a.gains is not None:
+            given["start_gains"] = start
+    else:
+        given.update({k: getattr(a, k) for k in ("controller", "arith") if getattr(a, k) is not None})
+        if _option_values(a):
+            given["firmware_options"] = _option_values(a)
+    return given
+
+
+def _search(a: argparse.Namespace) -> tuple[Any, Path | None]:
+    """Run (or resume) the tune; an interrupted one returns its result so far. Returns (result, --out)."""
+    import signal
+
+    on_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        from tqdm import tqdm
+
+        from hil.files import check_writable
+        from tuning.tune import TuneInterrupted, load_state, resume_tune, tune
+
+        out = a.out if a.out is not None else a.resume
+        if out is not None:
+            check_writable(out, "tune")  # before the search, not after it
+        given = _tune_settings(a)
+        state = None if a.resume is None else load_state(a.resume)
+        if state is not None:
+            for name, value in given.items():
+                state.check_given(name, value)  # refused now, not after the progress bar appeared
+        with tqdm(total=given.get("iterations") if state is None else state.settings["iterations"],
+                  initial=0 if state is None else state.iteration - 1,
+                  desc="tune" if state is None else f"tune (resuming {a.resume})", unit="it",
+                  disable=a.quiet, file=sys.stderr) as bar:
+
+            def progress(p: Any) -> None:
+                bar.total = p.max_iter
+                bar.set_postfix(best=f"{p.best_cost:.4g}", refresh=False)
+                bar.update(p.iteration - bar.n)
+
+            try:
+                tr = (tune(callback=progress, **given) if a.resume is None
+                      else resume_tune(a.resume, callback=progress, **given))
+            except TuneInterrupted as exc:  # stopped at its last whole iteration: written like a finished run
+                tr = exc.result
+    finally:
+        signal.signal(signal.SIGTERM, on_term)
+    return tr, out
+
+
 def cmd_tune(a: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    import signal
 
-    from tuning.tune import tune, write_tune_outputs
-
-    fw, start = _firmware(a, a.controller, a.arith)
-    bar = tqdm(total=a.iterations, desc=f"{a.optimizer} {fw.controller}/{fw.arith}", unit="it",
-               disable=a.quiet, file=sys.stderr)
-
-    def progress(p: Any) -> None:
-        bar.set_postfix(best=f"{p.best_cost:.4g}")
-        bar.update(1)
+    from tuning.tune import write_tune_outputs
 
     try:
-        tr = tune(fw.controller, fw.arith, a.optimizer, a.particles, a.iterations, a.seed, a.payload_kg,
-                  a.seconds, screen=not a.no_screen, callback=progress,
-                  start_gains=start if a.gains else None, firmware_options=fw.options, cost=a.cost)
-    finally:
-        bar.close()
+        tr, out = _search(a)
+    except KeyboardInterrupt:
+        print("dsptwin tune: interrupted before the first iteration completed; nothing to save",
+              file=sys.stderr)
+        return 130
     r = tr.result
-    if a.out:
-        summary = write_tune_outputs(a.out, tr, __version__)
-    else:
-        from hil.loop import simulate
-        from tuning import report
+    held = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:  # a second Ctrl-C must not lose the result while it is written
+        if out is not None:
+            summary = write_tune_outputs(out, tr, __version__)
+        else:
+            from hil.loop import simulate
+            from tuning import report
 
-        best = report.trace_metrics(simulate(tr.fw, r.best_x, tr.plant_params, tr.seconds), tr.plant_params)
-        summary = {"cost": a.cost, "best_cost": float(r.best_cost), "start_cost": tr.start_cost,
-                   "best_gains": dict(zip(tr.fw.gain_names, map(float, r.best_x), strict=True)),
-                   "cost_stats": tr.cost_stats,
-                   "metrics": {"mrse_deg": best.mrse_deg, "mae_deg": best.mae_deg}}
+            best = report.trace_metrics(simulate(tr.fw, r.best_x, tr.plant_params, tr.seconds),
+                                        tr.plant_params)
+            summary = {"cost": tr.cost, "interrupted": tr.interrupted, "best_cost": float(r.best_cost),
+                       "start_cost": tr.start_cost,
+                       "best_gains": dict(zip(tr.fw.gain_names, map(float, r.best_x), strict=True)),
+                       "cost_stats": tr.cost_stats,
+                       "metrics": {"mrse_deg": best.mrse_deg, "mae_deg": best.mae_deg}}
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
     if a.json:
         print(json.dumps(summary))
     else:
         m = summary["metrics"]
-        print(f"best {a.cost.upper()} {r.best_cost:.5g} deg (start {tr.start_cost:.5g} deg), "
+        print(f"best {tr.cost.upper()} {r.best_cost:.5g} deg (start {tr.start_cost:.5g} deg), "
               f"{r.n_evaluations} evaluations, stop: {r.stop_reason}; best gains: "
               f"MRSE {m['mrse_deg']:.5g} deg, MAE {m['mae_deg']:.5g} deg")
         for n, v in zip(tr.fw.gain_names, r.best_x, strict=True):
             print(f"  {n:<6} = {v:.6g}")
-        if a.out:
-            print(f"  results in {a.out}/ (gains.toml, history.csv, convergence.png, header, summary.json)")
+        if out is not None:
+            print(f"  results in {out}/ (gains.toml, history.csv, convergence.png, header, summary.json)")
+    if tr.interrupted:
+        where = (f"saved in {out}/; continue with: dsptwin tune --resume {out}" if out is not None
+                 else "printed above, not saved (no --out), so the run cannot be resumed")
+        print(f"dsptwin tune: interrupted after iteration {r.n_iterations} of {r.options.get('max_iter')}; "
+              f"the best gains so far are {where}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -217,7 +292,7 @@ def cmd_study(a: argparse.Namespace) -> int:
     if a.out:
         from hil.files import check_writable
 
-        check_writable(a.out)
+        check_writable(a.out, "study")
     say = (lambda line: None) if (a.quiet or a.json) else (lambda line: print(line, file=sys.stderr))
     result = run_study(settings, progress=say)
     summary = write_study_outputs(a.out, result, __version__) if a.out else None
@@ -301,7 +376,7 @@ def cmd_hil(a: argparse.Namespace) -> int:
     if a.out:
         from hil.files import check_writable
 
-        check_writable(a.out)
+        check_writable(a.out, "hil")
     res = run_can(fw, gains, pp, a.seconds, faults=faults, overrun_budget=a.overrun_budget,
                   rt_priority=a.rt_priority, **scenario_kwargs, **_can_kwargs(a))
     summary = dict(res.summary)
@@ -311,7 +386,7 @@ def cmd_hil(a: argparse.Namespace) -> int:
         summary["true_link"] = report.true_link_summary(res.trace, pp)
     summary = report.json_ready(summary)
     if a.out:
-        with report.atomic_dir(a.out) as tmp:
+        with report.atomic_dir(a.out, "hil") as tmp:
             report.write_json(tmp / "summary.json", summary)
     if a.json:
         print(json.dumps(summary))
@@ -385,7 +460,7 @@ def cmd_hil_node(a: argparse.Namespace) -> int:
     if a.out:
         from hil.files import check_writable
 
-        check_writable(a.out)
+        check_writable(a.out, "hil-node")
     pp = PlantParams.default(payload_kg=a.payload_kg)
     res = run_node(a.role, fw, gains, pp, a.seconds, faults=_fault_config(a),
                    startup_timeout_s=a.startup_timeout, peer_timeout_s=a.peer_timeout, **_can_kwargs(a))
@@ -399,7 +474,7 @@ def cmd_hil_node(a: argparse.Namespace) -> int:
             summary["true_link"] = report.true_link_summary(trace, pp)
     summary = report.json_ready(summary)
     if a.out:
-        with report.atomic_dir(a.out) as tmp:
+        with report.atomic_dir(a.out, "hil-node") as tmp:
             report.write_json(tmp / "summary.json", summary)
     if a.json:
         print(json.dumps(summary))
@@ -477,20 +552,27 @@ def build_parser() -> argparse.ArgumentParser:
                "  dsptwin tune --controller pid --particles 30 --iterations 100 --out runs/tune-pid\n"
                "  dsptwin tune --controller smc --optimizer de --cost mae --seed 2 --quiet --json")
     _common(p)
-    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default="pso",
+    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default=None,
                    help="optimiser: pso (default, the study's), de or ga (comparators)")
-    p.add_argument("--particles", type=_particles, default=30, help="swarm / population size (default 30)")
-    p.add_argument("--iterations", type=_iterations, default=100, help="iteration budget (default 100)")
-    p.add_argument("--seed", type=_seed, default=1, help="seed (same seed, same result)")
+    p.add_argument("--particles", type=_particles, default=None, help="swarm / population size (default 30)")
+    p.add_argument("--iterations", type=_iterations, default=None, help="iteration budget (default 100)")
+    p.add_argument("--seed", type=_seed, default=None, help="seed (default 1; same seed, same result)")
     p.add_argument("--no-screen", action="store_true", help="do not reject linearised-unstable gains")
-    p.add_argument("--cost", choices=tuple(COST_NAMES), default="mrse",
+    p.add_argument("--cost", choices=tuple(COST_NAMES), default=None,
                    help="tuning cost: mrse (eq. 28a, default), mae (eq. 28b) or mrse+mae (their sum); "
                         "both MRSE and MAE are always reported")
     p.add_argument("--out", type=Path, default=None,
-                   help="directory for gains.toml, history.csv, convergence.png, C header, summary.json")
+                   help="directory for gains.toml, history.csv, convergence.png, C header, summary.json; on "
+                        "Ctrl-C or SIGTERM the best gains so far are written there (exit code 130) with the "
+                        "state --resume continues from")
+    p.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="continue the interrupted tune saved in DIR with its saved settings (an option given "
+                        "again must equal the saved one); the result is the uninterrupted run's; written "
+                        "into DIR unless --out is given")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_tune)
+    # None: not given (tune()'s default, or with --resume the saved value), see TUNE_SETTINGS.
+    p.set_defaults(func=cmd_tune, payload_kg=None, seconds=None)
 
     p = sub.add_parser(
         "study", help="the study's experiment: tune each controller at no load, run it at every payload",

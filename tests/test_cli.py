@@ -27,7 +27,7 @@ def test_simulate_out_writes_trace_json_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert main(["simulate", "--seconds", "1", "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["errors.png", "path.png", "summary.json", "trace.csv", "voltages.png"]
+    assert names == [".dsptwin-result", "errors.png", "path.png", "summary.json", "trace.csv", "voltages.png"]
     assert len((out / "trace.csv").read_text().splitlines()) == 1001
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left behind
 
@@ -37,7 +37,8 @@ def test_tune_writes_gains_history_plot_header_summary(tmp_path: Path) -> None:
     assert main(["tune", "--particles", "4", "--iterations", "2", "--seconds", "1", "--quiet", "--out",
                  str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["convergence.png", "gains.toml", "gains_pid_fixed.h", "history.csv", "summary.json"]
+    assert names == [".dsptwin-result", "convergence.png", "gains.toml", "gains_pid_fixed.h", "history.csv",
+                     "summary.json"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["best_cost"] <= summary["start_cost"]
     # the tuned gains file runs and exports
@@ -49,6 +50,52 @@ def test_tune_writes_gains_history_plot_header_summary(tmp_path: Path) -> None:
     assert main(["tune", "--particles", "4", "--iterations", "1", "--seconds", "1", "--quiet", "--gains",
                  str(out / "gains.toml"), "--out", str(again)]) == 0
     assert json.loads((again / "summary.json").read_text())["start_cost"] == summary["best_cost"]
+
+
+def test_out_is_checked_before_the_work_and_never_replaces_other_files(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    (proj / "thesis.tex").write_text("a\n")
+    for argv in (["simulate"], ["tune", "--particles", "4", "--iterations", "2", "--quiet"],
+                 ["study", "--controllers", "pid", "--payloads", "0", "--quiet"], ["hil"]):
+        assert main([*argv, "--seconds", "0.5", "--out", str(proj)]) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "thesis.tex" in err and "choose a new or empty folder" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["proj"]
+    assert sorted(p.name for p in proj.iterdir()) == ["thesis.tex"]
+
+
+def test_tune_interrupted_saves_exits_130_and_resumes_to_the_same_gains(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import tuning.tune as tt
+
+    args = ["tune", "--particles", "4", "--iterations", "6", "--seconds", "1", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "full")]) == 0
+    real, calls = tt.simulate_batch, []
+
+    def interrupt_fifth(*a, **k):
+        calls.append(1)
+        if len(calls) == 5:  # the start gains, iterations 1 to 3, then Ctrl-C inside iteration 4
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(tt, "simulate_batch", interrupt_fifth)
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "t")]) == 130
+    err = capsys.readouterr().err
+    assert err == (f"dsptwin tune: interrupted after iteration 3 of 6; the best gains so far are saved in "
+                   f"{tmp_path / 't'}/; continue with: dsptwin tune --resume {tmp_path / 't'}\n")
+    assert json.loads((tmp_path / "t" / "summary.json").read_text())["interrupted"] is True
+    monkeypatch.setattr(tt, "simulate_batch", real)
+    assert main(["tune", "--resume", str(tmp_path / "t"), "--particles", "5"]) == 2
+    assert "particles = 5 differs from the saved run's 4" in capsys.readouterr().err
+    assert main(["tune", "--resume", str(tmp_path / "t"), "--quiet"]) == 0
+    done, full = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("t", "full"))
+    assert done["best_gains"] == full["best_gains"] and done["best_cost"] == full["best_cost"]
+    assert done["interrupted"] is False and done["provenance"]["resumed_at_iteration"] == 3
+    assert main(["tune", "--resume", str(tmp_path / "t")]) == 2
+    assert "is a complete tune result" in capsys.readouterr().err
 
 
 def test_bad_gains_file_fails_with_a_clear_message(tmp_path: Path,

@@ -18,6 +18,13 @@ The initial population is drawn uniformly in the box from the run's ``numpy.rand
 PSO swarm), the first rows optionally replaced by ``init_positions``; the same generator then drives scipy.
 scipy stores its population scaled to the unit cube, so those rows reach the cost to within rounding (an
 ulp of the range), not bit for bit.
+
+A run interrupted by a :class:`KeyboardInterrupt` continues with ``resume=`` to the same result (see
+:mod:`tuning.optimizer`). This needs the solver between generations, so the run drives scipy's
+``DifferentialEvolutionSolver`` (what ``differential_evolution`` runs, from the private module
+``scipy.optimize._differentialevolution``) itself: the checkpoint holds the solver's population (in its
+unit-cube scaling, so nothing is rounded), energies, feasibility, evaluation count, the index array it
+shuffles in place to pick the mutation's members, and the generator's state.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
-from scipy.optimize import differential_evolution
+from scipy.optimize._differentialevolution import DifferentialEvolutionSolver
 
 from tuning.optimizer import (
     STOP_MAX_ITER,
@@ -43,6 +50,7 @@ from tuning.optimizer import (
     as_bounds,
     check_int,
     check_real,
+    saved_array,
     start_run,
 )
 
@@ -73,10 +81,12 @@ class _Run:
         self.tracker = tracker
         self.n_evaluations = 0
         self.stop: str | None = None
+        self.initial_costs: np.ndarray | None = None  # until scipy has stored them as its energies
 
     def batch(self, X: np.ndarray, costs: np.ndarray) -> None:
         self.n_evaluations += X.shape[0]
         if self.tracker.iteration == 0:  # the initial population: scipy's callback does not see it
+            self.initial_costs = np.array(costs, dtype=np.float64)
             self.stop = self.tracker.step(X, costs, self.n_evaluations)
             if self.stop is not None:
                 raise _Stop
@@ -98,6 +108,18 @@ def _recording_map(inner: Callable[..., Iterable[Any]], run: _Run) -> Callable[.
     return mapper
 
 
+def _restore(solver: DifferentialEvolutionSolver, saved: dict[str, Any], n: int, dim: int) -> None:
+    """Put a checkpoint's population back into a new solver (built with the same settings)."""
+    solver.population = saved_array(saved, "population", (n, dim))
+    solver.population_energies = saved_array(saved, "energies", (n,))
+    solver.feasible = saved_array(saved, "feasible", (n,)) != 0
+    solver.constraint_violation = saved_array(saved, "constraint_violation", (n, -1))
+    solver._random_population_index = saved_array(saved, "index", (n,)).astype(np.int64)
+    solver._nfev = int(saved["nfev"])
+    if saved["initial"]:  # checkpointed inside the initial evaluation, before scipy stored its energies
+        solver._promote_lowest_energy()
+
+
 def de(
     cost: CostFunction,
     bounds: Bounds | Sequence[tuple[float, float]],
@@ -117,6 +139,7 @@ def de(
     n_chunks: int | None = None,
     workers: int | Callable[..., Iterable[Any]] | None = None,
     callback: ProgressCallback | None = None,
+    resume: dict[str, Any] | None = None,
 ) -> OptimizeResult:
     """Minimise a population cost with scipy's differential evolution.
 
@@ -137,7 +160,7 @@ def de(
         Differential weight (0 <= F <= 2) and crossover probability (0 <= CR <= 1).
     strategy : str
         scipy strategy name (default ``"best1bin"``).
-    target, stall_iter, tol, init_positions, callback
+    target, stall_iter, tol, init_positions, callback, resume
         As in :func:`tuning.pso.pso`.
     executor, map, n_chunks
         Spread each (vectorised) population evaluation, see :class:`tuning.optimizer.PopulationEvaluator`.
@@ -147,6 +170,11 @@ def de(
     Returns
     -------
     OptimizeResult
+
+    Raises
+    ------
+    tuning.optimizer.Interrupted
+        On a KeyboardInterrupt after the first iteration: the run so far, resumable.
     """
     b = as_bounds(bounds)
     dim = b.dim
@@ -169,9 +197,12 @@ def de(
         max_iter=max_iter, target=target, stall_iter=stall_iter, tol=tol, callback=callback,
     )  # fmt: skip
     run = _Run(tracker)
+    options = dict(
+        population=n, max_iter=max_iter, F=float(F), CR=float(CR), strategy=strategy, target=target,
+        stall_iter=stall_iter, tol=tol, vectorized=workers is None,
+    )  # fmt: skip
 
     common = dict(
-        bounds=list(zip(b.lo.tolist(), b.hi.tolist(), strict=True)),
         strategy=strategy,
         maxiter=max_iter - 1,
         mutation=float(F),
@@ -184,6 +215,7 @@ def de(
         atol=-1.0,  # std(energies) <= -1 never holds: scipy's convergence stop is off
         updating="deferred",
     )
+    bounds_list = list(zip(b.lo.tolist(), b.hi.tolist(), strict=True))
     pool = None
     try:
         if workers is None:
@@ -195,24 +227,51 @@ def de(
                 run.batch(X, costs)
                 return costs
 
-            differential_evolution(objective, vectorized=True, **common)
+            solver = DifferentialEvolutionSolver(objective, bounds_list, vectorized=True, **common)
         else:
             if callable(workers):
                 inner = workers
             else:
                 pool = multiprocessing.Pool(None if workers == -1 else int(workers))
                 inner = pool.map
-            differential_evolution(_RowCost(cost), workers=_recording_map(inner, run), **common)
+            solver = DifferentialEvolutionSolver(
+                _RowCost(cost), bounds_list, workers=_recording_map(inner, run), **common
+            )
+
+        def snapshot() -> dict[str, Any]:
+            energies = solver.population_energies
+            initial = bool(np.all(np.isinf(energies))) and run.initial_costs is not None
+            return {
+                "population": solver.population.copy(),
+                "energies": (run.initial_costs if initial else energies).copy(),
+                "feasible": solver.feasible.astype(np.float64),
+                "constraint_violation": np.array(solver.constraint_violation, dtype=np.float64),
+                "index": solver._random_population_index.astype(np.float64),  # shuffled in place
+                "initial": initial,
+                "nfev": int(solver._nfev),
+                "rng": rng.bit_generator.state,
+            }
+
+        tracker.checkpoints("de", seed, options, snapshot)
+        with solver:
+            if resume is None:
+                solver.solve()
+            else:
+                saved = tracker.restore(resume)
+                _restore(solver, saved, n, dim)
+                rng.bit_generator.state = saved["rng"]
+                run.n_evaluations = tracker.n_evaluations
+                run.stop = tracker.resume()
+                if run.stop is None:
+                    solver.solve()
     except _Stop:
         pass
+    except KeyboardInterrupt as exc:
+        raise tracker.interruption(exc) from None
     finally:
         if pool is not None:
             pool.terminate()
             pool.join()
 
-    options = dict(
-        population=n, max_iter=max_iter, F=float(F), CR=float(CR), strategy=strategy, target=target,
-        stall_iter=stall_iter, tol=tol, vectorized=workers is None,
-    )  # fmt: skip
     stop = run.stop if run.stop is not None else STOP_MAX_ITER
     return tracker.result("de", seed, run.n_evaluations, stop, options)

@@ -12,6 +12,9 @@ One generation, for a population of n:
    the child in the box spanned by its parents); the rest from Gaussian mutation
    ``child = p + N(0, sigma_k^2)`` with ``sigma_k = scale * (1 - shrink * (k - 1) / max_iter) * (hi - lo)``
    for iteration k, then clipped to the bounds.
+
+A run interrupted by a :class:`KeyboardInterrupt` continues with ``resume=`` to the same result (see
+:mod:`tuning.optimizer`): the checkpoint holds the population, its costs and the generator's state.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from concurrent.futures import Executor
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +36,7 @@ from tuning.optimizer import (
     as_bounds,
     check_int,
     check_real,
+    saved_array,
     start_run,
 )
 
@@ -77,6 +82,7 @@ def ga(
     map: MapFunction | None = None,  # noqa: A002
     n_chunks: int | None = None,
     callback: ProgressCallback | None = None,
+    resume: dict[str, Any] | None = None,
 ) -> OptimizeResult:
     """Minimise a population cost with a real-coded genetic algorithm.
 
@@ -101,12 +107,17 @@ def ga(
         Intermediate crossover ratio R in (0, 1] (1 in the study).
     mutation_scale, mutation_shrink : float
         Gaussian mutation spread (fraction of the range, > 0) and its linear shrink over the run, in [0, 1].
-    target, stall_iter, tol, init_positions, executor, map, n_chunks, callback
+    target, stall_iter, tol, init_positions, executor, map, n_chunks, callback, resume
         As in :func:`tuning.pso.pso`.
 
     Returns
     -------
     OptimizeResult
+
+    Raises
+    ------
+    tuning.optimizer.Interrupted
+        On a KeyboardInterrupt after the first iteration: the run so far, resumable.
     """
     b = as_bounds(bounds)
     dim = b.dim
@@ -128,30 +139,44 @@ def ga(
     n_cross = int(round(crossover_fraction * n_children))
     n_mut = n_children - n_cross
 
-    costs = evaluate(X)
-    stop = tracker.step(X, costs, evaluate.n_evaluations)
-    while stop is None:
-        k = tracker.iteration + 1
-        order = np.argsort(costs, kind="stable")
-        elites = order[:n_elite]
-        parents = sus(rank_fitness(costs), 2 * n_cross + n_mut, rng)
-        parents = parents[rng.permutation(parents.size)]
-        p1 = X[parents[0 : 2 * n_cross : 2]]
-        p2 = X[parents[1 : 2 * n_cross : 2]]
-        cross = p1 + rng.random((n_cross, dim)) * ratio * (p2 - p1)
-        np.clip(cross, lo, hi, out=cross)  # rounding only: R <= 1 keeps the child between its parents
-        sigma = mutation_scale * (1.0 - mutation_shrink * (k - 1) / max_iter) * width
-        mut = X[parents[2 * n_cross :]] + sigma * rng.standard_normal((n_mut, dim))
-        np.clip(mut, lo, hi, out=mut)
-        children = np.concatenate([cross, mut], axis=0)
-        child_costs = evaluate(children)
-        X = np.concatenate([X[elites], children], axis=0)
-        costs = np.concatenate([costs[elites], child_costs])
-        stop = tracker.step(X, costs, evaluate.n_evaluations)
-
     options = dict(
         population=n, max_iter=max_iter, elite_count=n_elite, crossover_fraction=crossover_fraction,
         ratio=ratio, mutation_scale=mutation_scale, mutation_shrink=mutation_shrink, target=target,
         stall_iter=stall_iter, tol=tol,
     )  # fmt: skip
+
+    def snapshot() -> dict[str, Any]:
+        return {"X": X.copy(), "costs": costs.copy(), "rng": rng.bit_generator.state}
+
+    tracker.checkpoints("ga", seed, options, snapshot)
+    try:
+        if resume is None:
+            costs = evaluate(X)
+            stop = tracker.step(X, costs, evaluate.n_evaluations)
+        else:
+            saved = tracker.restore(resume)
+            X, costs = saved_array(saved, "X", (n, dim)), saved_array(saved, "costs", (n,))
+            rng.bit_generator.state = saved["rng"]
+            evaluate.n_evaluations = tracker.n_evaluations
+            stop = tracker.resume()
+        while stop is None:
+            k = tracker.iteration + 1
+            order = np.argsort(costs, kind="stable")
+            elites = order[:n_elite]
+            parents = sus(rank_fitness(costs), 2 * n_cross + n_mut, rng)
+            parents = parents[rng.permutation(parents.size)]
+            p1 = X[parents[0 : 2 * n_cross : 2]]
+            p2 = X[parents[1 : 2 * n_cross : 2]]
+            cross = p1 + rng.random((n_cross, dim)) * ratio * (p2 - p1)
+            np.clip(cross, lo, hi, out=cross)  # rounding only: R <= 1 keeps the child between its parents
+            sigma = mutation_scale * (1.0 - mutation_shrink * (k - 1) / max_iter) * width
+            mut = X[parents[2 * n_cross :]] + sigma * rng.standard_normal((n_mut, dim))
+            np.clip(mut, lo, hi, out=mut)
+            children = np.concatenate([cross, mut], axis=0)
+            child_costs = evaluate(children)
+            X = np.concatenate([X[elites], children], axis=0)
+            costs = np.concatenate([costs[elites], child_costs])
+            stop = tracker.step(X, costs, evaluate.n_evaluations)
+    except KeyboardInterrupt as exc:
+        raise tracker.interruption(exc) from None
     return tracker.result("ga", seed, evaluate.n_evaluations, stop, options)

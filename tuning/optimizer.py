@@ -14,6 +14,18 @@ Iteration convention shared by all optimisers: one *iteration* is one evaluation
 evaluation of the initial population is iteration 1. ``max_iter`` therefore bounds the number of population
 evaluations, ``history`` has one row per iteration, and for a fixed population size ``n``
 ``n_evaluations == n * n_iterations`` (the GA does not re-evaluate its elites and counts fewer).
+
+Interruption and resumption, shared by all optimisers: after each iteration the optimiser's full state (its
+population, the generator's ``bit_generator.state``, the best-so-far and the history) is kept as a
+*checkpoint*. A :class:`KeyboardInterrupt` anywhere in the run (Ctrl-C, a callback, or a SIGTERM handler
+that raises it) ends the run at the last completed iteration: :class:`Interrupted` (a
+:class:`KeyboardInterrupt`, so a caller that does not handle it stops as before) is raised carrying that
+iteration's :class:`OptimizeResult`, with ``stop_reason = "interrupted"`` and the checkpoint as ``state``.
+Passing that ``state`` as ``resume=`` to the same optimiser with the same settings continues the run and
+gives the same result, bit for bit, as the run that was never interrupted; the progress callback is then
+called once more for the checkpoint's iteration. The state holds plain data and float64 arrays (no
+objects), so it can be written to a file. An interrupt before the first iteration completes is re-raised
+unchanged.
 """
 
 from __future__ import annotations
@@ -40,12 +52,15 @@ __all__ = [
     "STOP_TARGET",
     "STOP_STALL",
     "STOP_CALLBACK",
+    "STOP_INTERRUPTED",
+    "Interrupted",
 ]
 
 STOP_MAX_ITER = "max_iter"
 STOP_TARGET = "target"
 STOP_STALL = "stall"
 STOP_CALLBACK = "callback"
+STOP_INTERRUPTED = "interrupted"
 
 
 class CostFunction(Protocol):
@@ -193,13 +208,15 @@ class OptimizeResult:
     history : History
         Per-iteration best cost, mean cost and best x.
     stop_reason : str
-        ``"max_iter"``, ``"target"``, ``"stall"`` or ``"callback"``.
+        ``"max_iter"``, ``"target"``, ``"stall"``, ``"callback"`` or ``"interrupted"``.
     method : str
         ``"pso"``, ``"de"`` or ``"ga"``.
     seed : int or None
         Seed of the run's ``numpy.random.Generator``.
     options : dict
         The resolved settings of the run (for provenance in result files).
+    state : dict or None
+        Only for an interrupted run: the checkpoint to continue from (``resume=`` of the same optimiser).
     """
 
     best_x: np.ndarray
@@ -211,6 +228,21 @@ class OptimizeResult:
     method: str
     seed: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    state: dict[str, Any] | None = None
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run ended by a :class:`KeyboardInterrupt` after at least one iteration.
+
+    Attributes
+    ----------
+    result : OptimizeResult
+        The run up to its last completed iteration (``stop_reason = "interrupted"``, ``state`` set).
+    """
+
+    def __init__(self, result: OptimizeResult) -> None:
+        super().__init__(f"interrupted after iteration {result.n_iterations}")
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -352,6 +384,12 @@ class _Tracker:
         self._best_x: list[np.ndarray] = []
         self._stall = 0
         self._ref = math.inf  # best cost the stall counter measures improvement against
+        self._n_evaluations = 0
+        self._run: tuple[str, int | None, dict[str, Any]] | None = None
+        self._snapshot: Callable[[], dict[str, Any]] | None = None
+        # After the last completed iteration: (iterations, tracker scalars, optimiser state). The history
+        # lists only grow during a run, so the checkpoint keeps their length, not a copy.
+        self._checkpoint: tuple[int, dict[str, Any], dict[str, Any]] | None = None
 
     @property
     def iteration(self) -> int:
@@ -380,22 +418,34 @@ class _Tracker:
             self.best_x = np.array(x, dtype=np.float64)
 
     def record(self, population_costs: np.ndarray, n_evaluations: int) -> str | None:
-        """Close an iteration; return a stop reason or None to continue."""
+        """Close an iteration (and checkpoint it); return a stop reason or None to continue."""
         finite = population_costs[np.isfinite(population_costs)]
         mean = float(finite.mean()) if finite.size else math.nan
         self._best_cost.append(self.best_cost)
         self._mean_cost.append(mean)
         self._best_x.append(self.best_x.copy())
+        self._n_evaluations = int(n_evaluations)
         # The first iteration sets the reference; later ones count as stalled unless they improve by > tol.
         if self.iteration > 1 and not (self._ref - self.best_cost > self.tol):
             self._stall += 1
         else:
             self._stall = 0
             self._ref = self.best_cost
+        if self._snapshot is not None:  # one assignment: an interrupt leaves the previous checkpoint whole
+            self._checkpoint = (self.iteration, self._scalars(), self._snapshot())
+        return self._decide()
+
+    def _decide(self) -> str | None:
+        """The progress callback and the stop conditions of the iteration just closed."""
         asked = False
         if self.callback is not None:
             info = Progress(
-                self.iteration, self.max_iter, self.best_cost, mean, self.best_x.copy(), n_evaluations
+                self.iteration,
+                self.max_iter,
+                self.best_cost,
+                self._mean_cost[-1],
+                self.best_x.copy(),
+                self._n_evaluations,
             )
             asked = bool(self.callback(info))
         if self.target is not None and self.best_cost <= self.target:
@@ -407,6 +457,118 @@ class _Tracker:
         if self.iteration >= self.max_iter:
             return STOP_MAX_ITER
         return None
+
+    def checkpoints(
+        self, method: str, seed: int | None, options: dict[str, Any], snapshot: Callable[[], dict[str, Any]]
+    ) -> None:
+        """Checkpoint every iteration from now on; ``snapshot()`` returns the optimiser's own state."""
+        self._run = (method, None if seed is None else int(seed), options)
+        self._snapshot = snapshot
+
+    def _scalars(self) -> dict[str, Any]:
+        return {
+            "best_cost": self.best_cost,
+            "best_x": self.best_x.copy(),
+            "stall": self._stall,
+            "ref": self._ref,
+            "n_evaluations": self._n_evaluations,
+        }
+
+    def _state(self) -> dict[str, Any] | None:
+        """The full state at the last checkpoint (None before the first iteration completed)."""
+        if self._checkpoint is None or self._run is None:
+            return None
+        n, scalars, part = self._checkpoint
+        method, seed, options = self._run
+        tracker = dict(scalars)
+        tracker.update(
+            {
+                "history_best_cost": np.array(self._best_cost[:n], dtype=np.float64),
+                "history_mean_cost": np.array(self._mean_cost[:n], dtype=np.float64),
+                "history_best_x": np.array(self._best_x[:n], dtype=np.float64).reshape(-1, self.dim),
+            }
+        )
+        return {
+            "method": method,
+            "seed": seed,
+            "options": dict(options),
+            "dim": self.dim,
+            "tracker": tracker,
+            "optimizer": part,
+        }
+
+    def restore(self, state: dict[str, Any]) -> dict[str, Any]:
+        """Continue from ``state`` (an interrupted run's); return the optimiser's own part of it.
+
+        Raises
+        ------
+        ValueError
+            Naming the first setting (method, seed, an option, the dimension) that differs from the saved
+            run's, or a missing or mis-shaped entry.
+        """
+        assert self._run is not None
+        method, seed, options = self._run
+        try:
+            mine = {"method": method, "seed": seed, "dim": self.dim}
+            for name, value in mine.items():
+                if state[name] != value:
+                    raise ValueError(
+                        f"resume: {name} = {value!r} differs from the saved run's "
+                        f"{state[name]!r}; resume with the saved settings"
+                    )
+            saved = state["options"]
+            for name in [*options, *(k for k in saved if k not in options)]:
+                value, was = options.get(name, "(not set)"), saved.get(name, "(not set)")
+                if value != was:
+                    raise ValueError(
+                        f"resume: {name} = {value!r} differs from the saved run's {was!r}; "
+                        "resume with the saved settings"
+                    )
+            t = state["tracker"]
+            best_cost = saved_array(t, "history_best_cost", (-1,))
+            n = best_cost.size
+            if not 1 <= n <= self.max_iter:
+                raise ValueError(f"resume: the saved run has {n} iterations; expected 1 to {self.max_iter}")
+            mean_cost = saved_array(t, "history_mean_cost", (n,))
+            best_x = saved_array(t, "history_best_x", (n, self.dim))
+            self.best_cost = float(t["best_cost"])
+            self.best_x = saved_array(t, "best_x", (self.dim,)).copy()
+            self._stall, self._ref = int(t["stall"]), float(t["ref"])
+            self._n_evaluations = int(t["n_evaluations"])
+            part = dict(state["optimizer"])
+        except KeyError as exc:
+            raise ValueError(f"resume: the saved state lacks {exc}; it is not an interrupted run's") from None
+        self._best_cost = [float(v) for v in best_cost]
+        self._mean_cost = [float(v) for v in mean_cost]
+        self._best_x = [row.copy() for row in best_x]
+        self._checkpoint = (n, self._scalars(), part)
+        return part
+
+    @property
+    def n_evaluations(self) -> int:
+        """Evaluations counted up to the last closed iteration."""
+        return self._n_evaluations
+
+    def resume(self) -> str | None:
+        """After :meth:`restore`: the callback and stop conditions of the restored iteration."""
+        return self._decide()
+
+    def interruption(self, exc: KeyboardInterrupt) -> KeyboardInterrupt:
+        """What to raise for ``exc``: :class:`Interrupted` from the last checkpoint, else ``exc`` itself."""
+        state = self._state()
+        if state is None or self._run is None:
+            return exc
+        t = state["tracker"]
+        method, seed, options = self._run
+        result = OptimizeResult(
+            best_x=np.array(t["best_x"], dtype=np.float64), best_cost=float(t["best_cost"]),
+            n_evaluations=int(t["n_evaluations"]), n_iterations=len(t["history_best_cost"]),
+            history=History(np.array(t["history_best_cost"], dtype=np.float64),
+                            np.array(t["history_mean_cost"], dtype=np.float64),
+                            np.array(t["history_best_x"], dtype=np.float64).reshape(-1, self.dim)),
+            stop_reason=STOP_INTERRUPTED, method=method, seed=seed, options=options, state=state,
+        )  # fmt: skip
+        return Interrupted(result)
 
     def history(self, dim: int) -> History:
         return History(
@@ -430,6 +592,14 @@ class _Tracker:
             seed=seed,
             options=options,
         )
+
+
+def saved_array(part: dict[str, Any], name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """Entry ``name`` of a saved state as a float64 array of ``shape`` (-1: any length)."""
+    arr = np.array(part[name], dtype=np.float64)
+    if arr.ndim != len(shape) or any(w not in (-1, g) for w, g in zip(shape, arr.shape, strict=True)):
+        raise ValueError(f"resume: the saved {name} has shape {arr.shape}; expected {shape}")
+    return arr
 
 
 def check_int(name: str, value: Any, minimum: int) -> int:
@@ -574,11 +744,16 @@ def minimize(
         Search box.
     **options
         Passed to the optimiser (common ones: ``seed``, ``max_iter``, ``target``, ``stall_iter``, ``tol``,
-        ``init_positions``, ``executor``, ``map``, ``n_chunks``, ``callback``).
+        ``init_positions``, ``executor``, ``map``, ``n_chunks``, ``callback``, ``resume``).
 
     Returns
     -------
     OptimizeResult
+
+    Raises
+    ------
+    Interrupted
+        On a KeyboardInterrupt after the first iteration, carrying the resumable run so far.
     """
     check_choice("method", method, METHODS)
     return _registry()[method](cost, bounds, **options)

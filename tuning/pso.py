@@ -22,7 +22,10 @@ Schedules of (w, c1, c2), see :func:`coefficients`:
 
 Reproducibility: all random numbers come from one ``numpy.random.Generator(seed)`` drawn in a fixed order,
 independent of how the cost evaluations are spread over an executor, so the same seed gives a bit-identical
-run with or without an executor (for a cost function that evaluates each row independently).
+run with or without an executor (for a cost function that evaluates each row independently). A run
+interrupted by a :class:`KeyboardInterrupt` and continued with ``resume=`` gives the same run too (see
+:mod:`tuning.optimizer`): the checkpoint holds the positions, velocities, personal bests and the
+generator's state.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from concurrent.futures import Executor
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +48,7 @@ from tuning.optimizer import (
     check_choice,
     check_int,
     check_real,
+    saved_array,
     start_run,
 )
 
@@ -188,6 +193,7 @@ def pso(
     map: MapFunction | None = None,  # noqa: A002
     n_chunks: int | None = None,
     callback: ProgressCallback | None = None,
+    resume: dict[str, Any] | None = None,
 ) -> OptimizeResult:
     """Minimise a population cost with particle swarm optimisation.
 
@@ -223,10 +229,18 @@ def pso(
         Spread each population evaluation, see :class:`tuning.optimizer.PopulationEvaluator`.
     callback : callable, optional
         Called with a :class:`tuning.optimizer.Progress` after each iteration; returning True stops the run.
+    resume : dict, optional
+        ``state`` of an interrupted run (:class:`tuning.optimizer.Interrupted`) to continue, with the same
+        settings (a differing one is a ValueError naming it).
 
     Returns
     -------
     OptimizeResult
+
+    Raises
+    ------
+    tuning.optimizer.Interrupted
+        On a KeyboardInterrupt after the first iteration: the run so far, resumable.
     """
     b = as_bounds(bounds)
     dim = b.dim
@@ -250,33 +264,48 @@ def pso(
     vmax = None if vmax_frac is None else vmax_frac * b.width
     enforce = _BOUNDARY[boundary]
 
-    # The velocities are drawn after the positions in every run, so the stream does not depend on
-    # init_positions.
-    V = rng.uniform(lo - X, hi - X)
-    if vmax is not None:
-        np.clip(V, -vmax, vmax, out=V)
-    costs = evaluate(X)
-    P, Pc = X.copy(), costs.copy()
-    stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
-    while stop is None:
-        wk, c1k, c2k = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
-        L = _neighbourhood_best(P, Pc, topology, ring_k)
-        r1 = rng.random((n, dim))
-        r2 = rng.random((n, dim))
-        V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
-        if vmax is not None:
-            np.clip(V, -vmax, vmax, out=V)
-        X = X + V
-        enforce(X, V, lo, hi)
-        costs = evaluate(X)
-        better = costs < Pc
-        P[better] = X[better]
-        Pc[better] = costs[better]
-        stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
-
     options = dict(
         n_particles=n, max_iter=max_iter, schedule=schedule, topology=topology, ring_k=ring_k,
         vmax_frac=vmax_frac, boundary=boundary, target=target, stall_iter=stall_iter, tol=tol,
         **{k: v for k, v in coef_kw.items() if v is not None},
     )  # fmt: skip
+
+    def snapshot() -> dict[str, Any]:
+        return {"X": X.copy(), "V": V.copy(), "P": P.copy(), "Pc": Pc.copy(), "rng": rng.bit_generator.state}
+
+    tracker.checkpoints("pso", seed, options, snapshot)
+    try:
+        if resume is None:
+            # The velocities are drawn after the positions in every run, so the stream does not depend on
+            # init_positions.
+            V = rng.uniform(lo - X, hi - X)
+            if vmax is not None:
+                np.clip(V, -vmax, vmax, out=V)
+            costs = evaluate(X)
+            P, Pc = X.copy(), costs.copy()
+            stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
+        else:
+            saved = tracker.restore(resume)
+            X, V, P = (saved_array(saved, k, (n, dim)) for k in ("X", "V", "P"))
+            Pc = saved_array(saved, "Pc", (n,))
+            rng.bit_generator.state = saved["rng"]
+            evaluate.n_evaluations = tracker.n_evaluations
+            stop = tracker.resume()
+        while stop is None:
+            wk, c1k, c2k = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
+            L = _neighbourhood_best(P, Pc, topology, ring_k)
+            r1 = rng.random((n, dim))
+            r2 = rng.random((n, dim))
+            V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
+            if vmax is not None:
+                np.clip(V, -vmax, vmax, out=V)
+            X = X + V
+            enforce(X, V, lo, hi)
+            costs = evaluate(X)
+            better = costs < Pc
+            P[better] = X[better]
+            Pc[better] = costs[better]
+            stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
+    except KeyboardInterrupt as exc:
+        raise tracker.interruption(exc) from None
     return tracker.result("pso", seed, evaluate.n_evaluations, stop, options)

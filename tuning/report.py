@@ -56,17 +56,18 @@ def true_link_summary(trace: Trace, plant_params: PlantParams) -> dict[str, Any]
             "rmse_ee_mm": m.rmse_ee_mm, "max_ee_err_mm": m.max_ee_err_mm}
 
 
-def json_ready(obj: Any) -> Any:
-    """Convert numpy scalars/arrays (and non-finite floats, as strings) into JSON-serialisable values."""
+def json_ready(obj: Any, keep_nonfinite: bool = False) -> Any:
+    """Convert numpy scalars/arrays into plain JSON values; non-finite floats become strings (strict JSON)
+    unless ``keep_nonfinite`` (Python's json then writes NaN / Infinity, which it also reads back)."""
     if isinstance(obj, dict):
-        return {str(k): json_ready(v) for k, v in obj.items()}
+        return {str(k): json_ready(v, keep_nonfinite) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [json_ready(v) for v in obj]
+        return [json_ready(v, keep_nonfinite) for v in obj]
     if isinstance(obj, np.ndarray):
-        return json_ready(obj.tolist())
+        return json_ready(obj.tolist(), keep_nonfinite)
     if isinstance(obj, np.generic):
-        return json_ready(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
+        return json_ready(obj.item(), keep_nonfinite)
+    if isinstance(obj, float) and not math.isfinite(obj) and not keep_nonfinite:
         return str(obj)
     return obj
 
@@ -158,7 +159,7 @@ def write_run(out_dir: str | os.PathLike[str], trace: Trace, plant_params: Plant
     arm = plant_params.arm
     p_des, p_act = end_effector(trace.q_des, arm), end_effector(trace.q_true, arm)
     result = summary(trace, plant_params, extra)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, "simulate") as tmp:
         write_trace_csv(tmp / "trace.csv", trace, p_des, p_act)
         write_json(tmp / "summary.json", result)
         plot_trace(tmp, trace, p_des, p_act)

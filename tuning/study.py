@@ -450,7 +450,7 @@ def write_study_outputs(out_dir: str | Path, result: StudyResult, version: str) 
     }
     if result.perturb_rows:
         summary["perturb"] = perturb_summary(result)
-    with report.atomic_dir(out_dir) as tmp:
+    with report.atomic_dir(out_dir, "study") as tmp:
         _write_csv(tmp / "results.csv", result.rows, RESULT_COLUMNS)
         for (c, a), tg in result.gains.items():
             save_gains(tmp / gains_file_name(c, a), c, a, tg.fw.gain_names, tg.values,

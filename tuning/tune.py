@@ -5,12 +5,23 @@ sum (``cost = "mrse" | "mae" | "mrse+mae"``) of the study's 28 s task, simulated
 firmware ISR and plant step that the HIL loop runs, for the whole population at once
 (:func:`hil.loop.simulate_batch`). Gain sets whose linearised discrete closed loop is unstable are rejected
 before simulation with :data:`UNSTABLE_COST` (see :mod:`tuning.screening`).
+
+Interrupted runs. A :class:`KeyboardInterrupt` during :func:`tune` (Ctrl-C; the CLI turns SIGTERM into one)
+ends the search at its last completed iteration and raises :class:`TuneInterrupted` (itself a
+KeyboardInterrupt, so a caller that does not handle it stops as before), carrying the :class:`TuneResult`
+so far: ``interrupted`` is True and ``state`` holds everything needed to continue, the settings, the start
+cost, the cost counters and the optimiser's checkpoint (see :mod:`tuning.optimizer`).
+:func:`write_tune_outputs` writes that result like a finished one, marked ``"interrupted": true`` in
+``summary.json``, plus the state as :data:`STATE_FILE`. :func:`resume_tune` continues it: every setting
+comes from the saved state, a setting given again must equal the saved one (a differing one is refused,
+naming it), and the result is the one the uninterrupted run gives, bit for bit.
 """
 
 from __future__ import annotations
 
 import csv
 import datetime as _dt
+import json
 import math
 import os
 from collections.abc import Callable
@@ -21,14 +32,32 @@ from typing import Any
 import numpy as np
 
 from firmware.registry import Firmware, make_firmware
+from hil.files import read_marker
 from hil.loop import PENALTY_COST, EarlyStop, cost_kind, simulate, simulate_batch
 from plant.robot import PlantParams
 from tuning import report, screening
 from tuning.gainsfile import save_gains
-from tuning.optimizer import METHODS, Bounds, OptimizeResult, Progress, minimize
+from tuning.optimizer import (
+    METHODS,
+    STOP_INTERRUPTED,
+    Bounds,
+    Interrupted,
+    OptimizeResult,
+    Progress,
+    minimize,
+)
 
 #: Cost of a gain set rejected by the stability screen: worse than any simulated run.
 UNSTABLE_COST = 3.0 * PENALTY_COST
+
+#: The resumable state of an interrupted tune, inside its result folder (JSON, floats written exactly).
+STATE_FILE = "state.json"
+
+#: Format version of :data:`STATE_FILE`.
+STATE_VERSION = 1
+
+# Options that only spread the evaluations (the result does not depend on them): not part of the settings.
+_SPREAD_OPTIONS = ("executor", "map", "n_chunks", "workers")
 
 
 @dataclass
@@ -49,6 +78,11 @@ class LoopCost:
         When a simulated run stops early with a penalty cost.
     cost : {"mrse", "mae", "mrse+mae"}
         The cost of a run (degrees, measured joint angles).
+    counts : tuple of int
+        (gain sets evaluated, rejected by the stability screen, simulated) so far; a resumed run starts from
+        the saved ones.
+    log : list of tuple
+        ``counts`` at the start and after each call (:meth:`counts_at` reads the counts at an iteration).
     """
 
     fw: Firmware
@@ -57,8 +91,25 @@ class LoopCost:
     screen: bool = True
     early_stop: EarlyStop = field(default_factory=EarlyStop)
     cost: str = "mrse"
-    n_screened: int = 0  # gain sets rejected by the stability screen so far
-    n_simulated: int = 0  # gain sets simulated so far
+    counts: tuple[int, int, int] = (0, 0, 0)  # one assignment per call: never left half-updated
+    log: list[tuple[int, int, int]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.log = [self.counts]
+
+    @property
+    def n_screened(self) -> int:
+        """Gain sets rejected by the stability screen so far."""
+        return self.counts[1]
+
+    @property
+    def n_simulated(self) -> int:
+        """Gain sets simulated so far."""
+        return self.counts[2]
+
+    def counts_at(self, evaluated: int) -> tuple[int, int, int]:
+        """``counts`` when ``evaluated`` gain sets had been evaluated (the last call ending at or before)."""
+        return next((c for c in reversed(self.log) if c[0] <= evaluated), self.log[0])
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
@@ -66,17 +117,22 @@ class LoopCost:
         ok = np.ones(X.shape[0], bool)
         if self.screen:
             ok = np.array([screening.is_stable(self.fw, row, self.plant_params) for row in X], dtype=bool)
-        self.n_screened += int((~ok).sum())
         if ok.any():
             res = simulate_batch(self.fw, X[ok], self.plant_params, self.seconds, self.early_stop, self.cost)
             costs[ok] = res.costs
-            self.n_simulated += int(ok.sum())
+        n, screened, simulated = self.counts
+        self.counts = (n + X.shape[0], screened + int((~ok).sum()), simulated + int(ok.sum()))
+        self.log.append(self.counts)
         return costs
 
 
 @dataclass
 class TuneResult:
-    """Outcome of :func:`tune`: the optimiser result plus what produced it."""
+    """Outcome of :func:`tune`: the optimiser result plus what produced it.
+
+    ``state`` is set only for an interrupted run (``result.stop_reason == "interrupted"``): what
+    :func:`resume_tune` continues from. ``resumed_at`` is the iteration a resumed run continued after.
+    """
 
     fw: Firmware
     plant_params: PlantParams
@@ -87,6 +143,134 @@ class TuneResult:
     cost_stats: dict[str, int]
     date: str
     cost: str = "mrse"
+    state: dict[str, Any] | None = None
+    resumed_at: int | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        """True when the search was interrupted before it stopped by itself."""
+        return self.result.stop_reason == STOP_INTERRUPTED
+
+
+class TuneInterrupted(KeyboardInterrupt):
+    """:func:`tune` ended by a KeyboardInterrupt after at least one iteration.
+
+    Attributes
+    ----------
+    result : TuneResult
+        The best so far, ``interrupted`` and with the ``state`` to resume from.
+    """
+
+    def __init__(self, result: TuneResult) -> None:
+        r = result.result
+        super().__init__(f"interrupted after iteration {r.n_iterations} of {r.options.get('max_iter')}")
+        self.result = result
+
+
+@dataclass(frozen=True)
+class TuneState:
+    """The saved state of an interrupted tune (:data:`STATE_FILE` of its result folder).
+
+    Attributes
+    ----------
+    path : Path
+        The result folder, as given.
+    settings : dict
+        Every setting of the run (see :func:`tune`), as plain JSON values.
+    start_cost : float
+        The cost of the starting gains.
+    counts : tuple of int
+        :attr:`LoopCost.counts` at the saved iteration.
+    optimizer : dict
+        The optimiser's checkpoint (``resume=`` of :func:`tuning.optimizer.minimize`).
+    """
+
+    path: Path
+    settings: dict[str, Any]
+    start_cost: float
+    counts: tuple[int, int, int]
+    optimizer: dict[str, Any]
+
+    @property
+    def iteration(self) -> int:
+        """The last completed iteration of the interrupted run."""
+        return len(self.optimizer["tracker"]["history_best_cost"])
+
+    def check(self, settings: dict[str, Any]) -> None:
+        """Refuse ``settings`` (a run's, as :func:`tune` records them) that differ from the saved ones.
+
+        Raises
+        ------
+        ValueError
+            Naming the first differing setting, its value and the saved one.
+        """
+        for name in [*settings, *(k for k in self.settings if k not in settings)]:
+            diff = _difference(name, _plain(settings.get(name)), self.settings.get(name))
+            if diff is not None:
+                raise ValueError(f"--resume {self.path}: {diff}; leave it out to use the saved value")
+
+    def check_given(self, name: str, value: Any) -> None:
+        """Refuse one setting given again (a :func:`tune` keyword) that differs from the saved one.
+
+        ``firmware_options`` may name only some options; ``plant_params`` is compared as a whole; any other
+        name not among the settings is an optimiser option, looked up among the saved ones (the options that
+        only spread the evaluations, ``executor`` ... ``workers``, may differ).
+
+        Raises
+        ------
+        ValueError
+            Naming the setting, its value and the saved one.
+        """
+        s = self.settings
+        if name in _SPREAD_OPTIONS:
+            return
+        if name == "firmware_options":
+            pairs = [(f"firmware_options.{k}", v, s["firmware_options"].get(k, "(not set)"))
+                     for k, v in value.items()]
+        elif name == "plant_params":
+            pairs = [("plant", value.to_dict(), s["plant"])]
+        elif name in s:
+            pairs = [(name, value, s[name])]
+        else:
+            pairs = [(name, value, s["optimizer_options"].get(name, "(not set)"))]
+        for label, v, saved in pairs:
+            diff = _difference(label, _plain(v), saved)
+            if diff is not None:
+                raise ValueError(f"--resume {self.path}: {diff}; leave it out to use the saved value")
+
+    def tune_kwargs(self) -> dict[str, Any]:
+        """The :func:`tune` keywords of the saved run."""
+        s = self.settings
+        kwargs = {k: s[k] for k in ("controller", "arith", "optimizer", "particles", "iterations", "seed",
+                                    "payload_kg", "seconds", "screen", "cost", "firmware_options")}
+        kwargs["start_gains"] = np.array(s["start_gains"], dtype=np.float64)
+        kwargs["plant_params"] = PlantParams.from_dict(s["plant"])
+        kwargs.update(s["optimizer_options"])
+        return kwargs
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` as plain JSON values (numpy arrays and scalars converted; non-finite floats kept)."""
+    return report.json_ready(obj, keep_nonfinite=True)
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _difference(name: str, value: Any, saved: Any) -> str | None:
+    """The first difference between a setting and its saved value, as text naming it, or None."""
+    if isinstance(value, dict) and isinstance(saved, dict):
+        for key in [*value, *(k for k in saved if k not in value)]:
+            diff = _difference(f"{name}.{key}", value.get(key, "(not set)"), saved.get(key, "(not set)"))
+            if diff is not None:
+                return diff
+        return None
+    same = type(value) is type(saved) if isinstance(value, bool) or isinstance(saved, bool) else True
+    if same and value == saved:  # 2 and 2.0 are the same number of seconds; True is not 1
+        return None
+    return f"{name} = {_short(value)} differs from the saved run's {_short(saved)}"
 
 
 def check_int_range(name: str, value: int, lo: int, hi: int) -> int:
@@ -100,7 +284,8 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
          iterations: int = 100, seed: int = 1, payload_kg: float = 0.0, seconds: float = 28.0,
          screen: bool = True, callback: Callable[[Progress], Any] | None = None,
          start_gains: np.ndarray | None = None, cost: str = "mrse", plant_params: PlantParams | None = None,
-         firmware_options: dict[str, Any] | None = None, **optimizer_options: Any) -> TuneResult:
+         firmware_options: dict[str, Any] | None = None, resume: TuneState | None = None,
+         **optimizer_options: Any) -> TuneResult:
     """Tune the gains of one controller on the study's task.
 
     Parameters
@@ -131,12 +316,22 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         The plant to tune on; default the study's plant with ``payload_kg`` at the tip.
     firmware_options : dict, optional
         Controller options passed to :func:`firmware.registry.make_firmware` (e.g. ``phi``, ``feedforward``).
+    resume : TuneState, optional
+        Continue this interrupted run (:func:`load_state`); every setting must equal the saved one.
+        :func:`resume_tune` fills them in from the state.
     **optimizer_options
         Passed to the optimiser.
 
     Returns
     -------
     TuneResult
+
+    Raises
+    ------
+    TuneInterrupted
+        On a KeyboardInterrupt after the first iteration, carrying the result so far (resumable).
+    ValueError
+        A setting outside its range, or (with ``resume``) differing from the saved run's, named.
     """
     if optimizer not in METHODS:
         raise ValueError(f"optimizer = {optimizer!r} is not one of {list(METHODS)}")
@@ -146,22 +341,124 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     fw = make_firmware(controller, arith, **(firmware_options or {}))
     if plant_params is None:
         plant_params = PlantParams.default(payload_kg=payload_kg)
-    loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost)
     lo, hi = fw.gain_bounds
     bounds = Bounds(lo, hi, names=list(fw.gain_names))
     start = fw.default_gains.copy() if start_gains is None else np.asarray(start_gains, dtype=np.float64)
     bounds.check_points(start[None, :], "start_gains")
-    start_cost = float(loop_cost(start[None, :])[0])
+    settings = _plain({
+        "controller": fw.controller, "arith": fw.arith, "optimizer": optimizer, "particles": particles,
+        "iterations": iterations, "seed": seed, "payload_kg": plant_params.arm.payload, "seconds": seconds,
+        "screen": bool(screen), "cost": cost, "firmware_options": fw.options, "start_gains": start,
+        "plant": plant_params.to_dict(),
+        "optimizer_options": {k: v for k, v in optimizer_options.items() if k not in _SPREAD_OPTIONS},
+    })  # fmt: skip
+    if resume is None:
+        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost)
+        start_cost = float(loop_cost(start[None, :])[0])
+    else:
+        resume.check(settings)
+        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, counts=resume.counts)
+        start_cost = resume.start_cost
     size_key = "n_particles" if optimizer == "pso" else "population"
     # The starting gains are one member of the initial population: the result is never worse than them.
     options = {size_key: particles, "max_iter": iterations, "seed": seed, "callback": callback,
                "init_positions": start[None, :]}
     options.update(optimizer_options)
-    result = minimize(optimizer, loop_cost, bounds, **options)
-    return TuneResult(fw=fw, plant_params=plant_params, result=result, start_gains=start,
-                      start_cost=start_cost, seconds=seconds,
-                      cost_stats={"screened_out": loop_cost.n_screened, "simulated": loop_cost.n_simulated},
-                      date=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), cost=cost)
+    if resume is not None:
+        options["resume"] = resume.optimizer
+
+    def outcome(result: OptimizeResult, counts: tuple[int, int, int],
+                state: dict[str, Any] | None = None) -> TuneResult:
+        return TuneResult(fw=fw, plant_params=plant_params, result=result, start_gains=start,
+                          start_cost=start_cost, seconds=seconds,
+                          cost_stats={"screened_out": counts[1], "simulated": counts[2]},
+                          date=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), cost=cost,
+                          state=state, resumed_at=None if resume is None else resume.iteration)
+
+    try:
+        result = minimize(optimizer, loop_cost, bounds, **options)
+    except Interrupted as exc:
+        r = exc.result
+        counts = loop_cost.counts_at(1 + r.n_evaluations)  # the starting gains were one evaluation
+        state = {"format": STATE_VERSION, "settings": settings, "start_cost": start_cost,
+                 "counts": list(counts), "optimizer": r.state}
+        raise TuneInterrupted(outcome(r, counts, state)) from None
+    return outcome(result, loop_cost.counts)
+
+
+def load_state(out_dir: str | os.PathLike[str]) -> TuneState:
+    """The saved state of the interrupted tune in ``out_dir`` (``--resume``).
+
+    Raises
+    ------
+    ValueError
+        Naming the folder when it is missing, is not a dsptwin tune result, holds a complete one (nothing to
+        resume), or its state file is unreadable.
+    """
+    folder = Path(out_dir)
+    shown = os.fspath(out_dir)
+    if not folder.is_dir():
+        raise ValueError(f"--resume {shown}: no such folder; give the --out folder of an interrupted tune")
+    marker = read_marker(folder, f"--resume {shown}")
+    if marker is not None and marker["kind"] != "tune":
+        raise ValueError(f"--resume {shown}: holds a dsptwin {marker['kind']} result, not a tune one")
+    path = folder / STATE_FILE
+    if not path.is_file():
+        summary = folder / "summary.json"
+        if summary.is_file():
+            try:
+                prov = json.loads(summary.read_text(encoding="utf-8")).get("provenance", {})
+            except (OSError, ValueError, AttributeError):
+                prov = {}
+            raise ValueError(f"--resume {shown}: is a complete tune result (stop: {prov.get('stop_reason')} "
+                             f"after {prov.get('iterations')} iterations), nothing to resume; start a new "
+                             "run with --out")
+        raise ValueError(f"--resume {shown}: is not the result folder of an interrupted tune (no "
+                         f"{STATE_FILE})")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if data.get("format") != STATE_VERSION:
+            raise ValueError(f"format {data.get('format')!r}, this version reads {STATE_VERSION}")
+        counts = tuple(int(v) for v in data["counts"])
+        state = TuneState(path=Path(shown), settings=data["settings"], start_cost=float(data["start_cost"]),
+                          counts=(counts[0], counts[1], counts[2]), optimizer=data["optimizer"])
+        state.iteration  # noqa: B018 - the checkpoint has its history
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+        raise ValueError(f"--resume {shown}: {STATE_FILE} is unreadable ({exc}); start a new run with "
+                         "--out") from None
+    return state
+
+
+def resume_tune(out_dir: str | os.PathLike[str], *, callback: Callable[[Progress], Any] | None = None,
+                **given: Any) -> TuneResult:
+    """Continue the interrupted tune saved in ``out_dir``; the result equals the uninterrupted run's.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The result folder of the interrupted run (:func:`write_tune_outputs` of a :class:`TuneInterrupted`).
+    callback : callable, optional
+        As in :func:`tune`; called once more for the saved iteration, then after each new one.
+    **given
+        :func:`tune` settings given again (e.g. ``iterations=100``): each must equal the saved one.
+
+    Returns
+    -------
+    TuneResult
+
+    Raises
+    ------
+    ValueError
+        From :func:`load_state`, or naming a given setting that differs from the saved one.
+    TuneInterrupted
+        When interrupted again (resumable again).
+    """
+    state = load_state(out_dir)
+    for name, value in given.items():
+        state.check_given(name, value)
+    kwargs = state.tune_kwargs()
+    kwargs.update({k: v for k, v in given.items() if k in _SPREAD_OPTIONS})
+    return tune(**kwargs, callback=callback, resume=state)
 
 
 def write_history_csv(path: Path, result: OptimizeResult, names: tuple[str, ...]) -> None:
@@ -204,30 +501,37 @@ def provenance(tr: TuneResult, version: str) -> dict[str, Any]:
         "iterations": int(r.n_iterations), "evaluations": int(r.n_evaluations), "stop_reason": r.stop_reason,
         "payload_kg": tr.plant_params.arm.payload, "seconds": tr.seconds, "date": tr.date,
         "project_version": version,
-    }
+    } | ({} if tr.resumed_at is None else {"resumed_at_iteration": tr.resumed_at})
 
 
 def write_tune_outputs(out_dir: str | os.PathLike[str], tr: TuneResult, version: str) -> dict[str, Any]:
     """Write gains (TOML), history (CSV), convergence plot, C header and JSON summary atomically.
 
+    An interrupted result (``tr.interrupted``) is written the same way, ``"interrupted": true`` in the
+    summary, plus its resumable state (:data:`STATE_FILE`). ``out_dir`` must be new, empty or an earlier tune
+    result (:func:`hil.files.atomic_dir`).
+
     Returns
     -------
     dict
-        The JSON summary (``best_cost``, the metrics of the best gains, provenance).
+        The JSON summary (``best_cost``, ``interrupted``, the metrics of the best gains, provenance).
     """
     from tuning.export import write_header
 
     fw, r = tr.fw, tr.result
     meta = provenance(tr, version)
     trace = simulate(fw, r.best_x, tr.plant_params, tr.seconds)
-    with report.atomic_dir(out_dir) as tmp:
+    with report.atomic_dir(out_dir, "tune") as tmp:
         save_gains(tmp / "gains.toml", fw.controller, fw.arith, fw.gain_names, r.best_x, meta,
                    options=fw.options)
         write_history_csv(tmp / "history.csv", r, fw.gain_names)
         plot_convergence(tmp / "convergence.png", r, f"{r.method.upper()} on {fw.controller} ({fw.arith})",
                          tr.cost)
         write_header(tmp / f"gains_{fw.controller}_{fw.arith}.h", fw, r.best_x, meta)
+        if tr.state is not None:
+            (tmp / STATE_FILE).write_text(json.dumps(_plain(tr.state)) + "\n", encoding="utf-8")
         summary = {
+            "interrupted": tr.interrupted,
             "best_cost": float(r.best_cost),
             "start_cost": tr.start_cost,
             "improvement": tr.start_cost / r.best_cost if r.best_cost > 0 else math.inf,

@@ -241,15 +241,21 @@ def test_backend_warnings_reach_configured_logging_once(monkeypatch, caplog):
     assert seen == [("can.pcan", "uptime library not available")]  # once: not re-logged after the open
 
 
-@pytest.mark.skipif(importlib.util.find_spec("msgpack") is not None, reason="msgpack is installed")
 def test_udp_multicast_without_msgpack_for_real(monkeypatch):
+    """python-can's own check, with msgpack hidden from it (as on a machine without the can extra)."""
+    import can.interfaces.udp_multicast.utils as udp_utils
+
+    monkeypatch.setattr(udp_utils, "msgpack", None)
     monkeypatch.setattr(bus, "_extra_packages", lambda extra="can": set())
     assert one_line_error("udp_multicast").startswith(
         "interface 'udp_multicast' is not available here (msgpack not installed): pip install msgpack; ")
 
 
-@pytest.mark.skipif(importlib.util.find_spec("serial") is not None, reason="pyserial is installed")
 def test_slcan_without_pyserial_for_real(monkeypatch):
+    """python-can's own check, with pyserial hidden from it."""
+    import can.interfaces.slcan as slcan
+
+    monkeypatch.setattr(slcan, "serial", None)
     monkeypatch.setattr(bus, "_extra_packages", lambda extra="can": set())
     assert re.fullmatch(r"interface 'slcan' is not available here \(The serial module is not installed\): "
                         r"pip install pyserial; " + re.escape(SIMULATE),
