@@ -403,13 +403,16 @@ def _print_can_summary(s: dict[str, Any]) -> None:
     pacing, bus = s.get("pacing", {}), s.get("bus", {})
     wd, frames = s.get("watchdog", {}), s.get("frames", {})
     rate = pacing.get("ticks_per_s", 0)
-    print(f"  {'ticks':<20} {s.get('ticks')} ({s.get('stopped')}), {rate:,.0f} ticks/s")
+    print(f"  {'ticks':<20} {s.get('ticks')} ({s.get('stop_reason')}), {rate:,.0f} ticks/s")
     if "lateness_p99_us" in pacing:
         print(f"  {'lateness':<20} p50 {pacing['lateness_p50_us']:.0f} us, "
               f"p99 {pacing['lateness_p99_us']:.0f} us, max {pacing['lateness_max_us']:.0f} us, "
               f"overruns {pacing['overruns']}")
     print(f"  {'bus load':<20} {100 * bus.get('load_protocol', 0):.1f} % (protocol, worst-case stuffing), "
           f"{100 * bus.get('load_measured', 0):.1f} % measured")
+    if bus.get("load_protocol", 0) > 1.0:
+        print(f"  {'':<20} the protocol needs more than this bit rate: a real bus would drop frames "
+              f"(see dsptwin bus-load --bitrate ...)")
     print(f"  {'frames sent':<20} " + ", ".join(f"{k} {v}" for k, v in frames.get("sent", {}).items()))
     for node, per_id in frames.get("received", {}).items():
         parts = []

@@ -28,6 +28,7 @@ from hil.bus import open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
 from hil.files import atomic_write
+from hil.logs import FrameLog
 from hil.loop import Trace, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode
 from hil.pacing import Lockstep, Realtime
@@ -92,7 +93,7 @@ class _Host:
 
     def __init__(self, bus: can.BusABC, log: str | Path | None) -> None:
         self.bus = bus
-        self.writer = can.Logger(str(log)) if log is not None else None
+        self.writer = FrameLog(log) if log is not None else None
         self.by_id: dict[int, int] = {}
         self.by_dlc: dict[int, int] = {}
         self.clear = FrameCodec(load_database().get_message_by_frame_id(CLEAR_FAULT_ID))
@@ -123,9 +124,10 @@ class _Host:
         self.clears_sent += 1
         self._count(t, msg)
 
-    def close(self) -> None:
+    def close(self, complete: bool) -> None:
+        """Finish the log: under its name after a complete run, as ``<stem>.partial<suffix>`` otherwise."""
         if self.writer is not None:
-            self.writer.stop()
+            self.writer.close(complete)
             self.writer = None
 
 
@@ -255,17 +257,17 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             if isinstance(b, FaultyBus):
                 b.flush_held()
         host.drain(ticks * dt, 0.0 if iface == "virtual" else 0.05)
-        host.close()
+        host.close(stopped == "completed")
         sim_s = ticks * dt
         summary = {
             "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
-            "ticks": ticks, "seconds": sim_s, "stopped": stopped,
+            "ticks": ticks, "seconds": sim_s, "stop_reason": stopped,
             "frames": _frames_summary({**fwn.sent, **pln.sent, "CLEAR_FAULT": host.clears_sent},
                                       {"firmware": fwn.rx.stats, "plant": pln.rx.stats},
                                       {"firmware": fw_bus, "plant": pl_bus}),
             "bus": {"frames_by_id": {f"0x{i:03X}": c for i, c in sorted(host.by_id.items())},
-                    "load_protocol": bus_load(protocol_frames().values()),
-                    "load_measured": measured_load(host.by_dlc, sim_s) if sim_s > 0 else 0.0},
+                    "load_protocol": bus_load(protocol_frames().values(), bitrate),
+                    "load_measured": measured_load(host.by_dlc, sim_s, bitrate) if sim_s > 0 else 0.0},
             "pacing": pacer.summary(ticks),
             "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
                          "encoder_periods_missed": fwn.missed, **fwn.clear_summary(),
@@ -280,7 +282,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         return CanRun(summary, trace, pln.record_counts[:ticks].copy(), {"firmware": fwn, "plant": pln})
     finally:
         if host is not None:
-            host.close()  # idempotent; on a failure the log file is complete up to it
+            host.close(False)  # idempotent; after a failure the frames up to it are in <stem>.partial<suffix>
         for b in buses:
             b.shutdown()
 
@@ -332,7 +334,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     now = [0.0]
     raw = open_bus(iface, chan, bitrate)
     outer = raw
-    writer = can.Logger(str(log)) if log is not None else None
+    writer = FrameLog(log) if log is not None else None
+    complete = False  # the log keeps its name only for a run that completed
     try:
         bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
         outer = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
@@ -382,14 +385,15 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                     break
         finally:
             pacer.stop()
+        complete = stopped == "completed"
         if isinstance(bus, FaultyBus):
             bus.flush_held()
         summary = {
             "role": role,
             "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
-            "ticks": ticks, "seconds": ticks * dt, "stopped": stopped,
+            "ticks": ticks, "seconds": ticks * dt, "stop_reason": stopped,
             "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: bus}),
-            "bus": {"load_protocol": bus_load(protocol_frames().values())},
+            "bus": {"load_protocol": bus_load(protocol_frames().values(), bitrate)},
             "pacing": pacer.summary(ticks),
             "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},
         }
@@ -406,13 +410,13 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                                             "pwm": node.record_pwm[:ticks].copy()})
     finally:
         if writer is not None:
-            writer.stop()
+            writer.close(complete)
         outer.shutdown()
 
 
 def stop_message(summary: Mapping[str, object]) -> str | None:
     """One line saying why a run stopped early (a lost peer, an overload), or None when it completed."""
-    stopped = summary.get("stopped")
+    stopped = summary.get("stop_reason")
     if stopped == "peer_lost":
         lost = summary["peer_lost"]
         return (f"the {lost['silent_node']} node went silent: no valid frame for {lost['silence_s']:.2f} s "

@@ -25,6 +25,46 @@ def _check(path: str | Path) -> Path:
     return p
 
 
+class FrameLog(can.Listener):
+    """A frame log that never replaces a file and is complete under its name only when the run completed.
+
+    Frames go to ``.<stem>.tmp<suffix>`` beside ``path`` (the folder is created); :meth:`close` renames it
+    to ``path`` after a complete run, or to ``<stem>.partial<suffix>`` after a failed or interrupted one
+    (kept: the frames up to a failure are what one debugs it with, and the name says they are not a whole
+    run).
+
+    Raises
+    ------
+    ValueError
+        For a suffix python-can cannot write, or when ``path`` (or its ``.partial`` twin) already exists.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = _check(path)
+        self.partial = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
+        for p in (self.path, self.partial):
+            if p.exists():
+                raise ValueError(f"--log {p}: exists; choose another file name (nothing was written)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        self.writer: can.Listener | None = can.Logger(str(self.tmp))
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """Write one frame."""
+        assert self.writer is not None, "the log is closed"
+        self.writer(msg)
+
+    def close(self, complete: bool) -> Path | None:
+        """Finish the file: ``path`` when ``complete``, else the ``.partial`` name. Idempotent."""
+        if self.writer is None:
+            return None
+        self.writer.stop()
+        self.writer = None
+        target = self.path if complete else self.partial
+        self.tmp.replace(target)
+        return target
+
+
 def read_frames(path: str | Path) -> list[can.Message]:
     """Every frame of a log file, in file order.
 

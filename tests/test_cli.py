@@ -205,3 +205,16 @@ def test_cli_cost_choices_are_the_loops_cost_kinds() -> None:
     from hil.loop import COST_KINDS
 
     assert COST_NAMES == tuple(COST_KINDS)  # stated twice only so that --help needs no numba import
+
+
+def test_hil_json_shares_the_vocabulary_and_its_bus_load_follows_the_bitrate(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.busload import bus_load, protocol_frames
+
+    assert main(["hil", "--seconds", "0.2", "--interface", "virtual", "--bitrate", "125000", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["stop_reason"] == "completed" and "stopped" not in s
+    assert {"controller", "arith", "payload_kg", "gains", "options", "mrse_deg", "mae_deg"} <= set(s)
+    assert s["bus"]["load_protocol"] == bus_load(protocol_frames().values(), 125_000) > 2.0
+    main(["bus-load", "--bitrate", "125000"])
+    assert f"total {100 * s['bus']['load_protocol']:.2f} %" in capsys.readouterr().out

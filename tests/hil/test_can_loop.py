@@ -83,7 +83,7 @@ def test_random_drop_finishes_with_exact_counts_and_bounded_error(fw, direct) ->
                   faults={"plant": cfg, "firmware": cfg}, seed=3)
     s = res.summary
     n = round(SECONDS * 1e3)
-    assert s["ticks"] == n and s["stopped"] == "completed"
+    assert s["ticks"] == n and s["stop_reason"] == "completed"
     enc_drop = s["frames"]["faults"]["plant"]["dropped"]["0x100"]
     pwm_drop = s["frames"]["faults"]["firmware"]["dropped"]["0x110"]
     assert 0.03 * n < enc_drop < 0.07 * n and 0.03 * n < pwm_drop < 0.07 * n
@@ -147,3 +147,20 @@ def test_realtime_overload_handler_stops_the_run() -> None:
     s = pacer.summary(k + 1)
     assert s["stopped_by_overload"] and s["overruns"] == 4 and k == 3
     assert s["lateness_max_us"] > 0
+
+
+def test_frame_log_never_replaces_a_file_and_marks_an_unfinished_run(fw, tmp_path: Path) -> None:
+    from hil.logs import FrameLog
+
+    path = tmp_path / "sub" / "run.asc"
+    res = run_can(fw, seconds=0.05, interface="virtual", channel="log-new", log=path)
+    assert path.is_file() and res.summary["stop_reason"] == "completed"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["run.asc"]  # no temporary file left
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="run.asc: exists; choose another file name"):
+        run_can(fw, seconds=0.05, interface="virtual", channel="log-again", log=path)
+    assert path.read_bytes() == before
+    log = FrameLog(tmp_path / "broken.blf")  # a run that fails half-way keeps its frames, labelled partial
+    assert log.close(complete=False) == tmp_path / "broken.partial.blf" and log.close(False) is None
+    with pytest.raises(ValueError, match="broken.partial.blf: exists"):
+        FrameLog(tmp_path / "broken.blf")

@@ -104,7 +104,7 @@ def test_two_processes_a_dying_peer_is_detected(tmp_path: Path, dying: str) -> N
     assert procs[survivor].returncode == 3, outs[survivor][1]
     assert f"the {dying} node went silent" in outs[survivor][1]
     summary = json.loads((tmp_path / f"{survivor}.json").read_text())
-    assert summary["stopped"] == "peer_lost" and summary["peer_lost"]["silent_node"] == dying
+    assert summary["stop_reason"] == "peer_lost" and summary["peer_lost"]["silent_node"] == dying
     delay = t_exit - (t_dead if t_dead is not None else t_exit)
     print(f"{dying} exited; {survivor} exited {delay:.2f} s later (peer timeout {peer_timeout} s)")
     assert delay < peer_timeout + 10.0

@@ -113,7 +113,7 @@ def test_a_silent_peer_is_detected_within_the_peer_timeout(fw, dying: str, survi
         t.join(timeout=120)
     res, t_exit = out[survivor]
     s = res.summary
-    assert s["stopped"] == "peer_lost" and s["peer_lost"]["silent_node"] == dying
+    assert s["stop_reason"] == "peer_lost" and s["peer_lost"]["silent_node"] == dying
     assert peer_timeout < t_exit - out[dying][1] < peer_timeout + 0.3
     assert s["ticks"] < 1000
     assert dying in stop_message(s) and "brake" in stop_message(s)
@@ -165,7 +165,7 @@ def test_a_run_that_stops_early_exits_3_with_one_line(capsys, monkeypatch) -> No
 
     def overloaded(*args, **kwargs):
         res = real(*args, **kwargs)
-        res.summary.update(stopped="overload", pacing={**res.summary["pacing"], "overruns": 5,
+        res.summary.update(stop_reason="overload", pacing={**res.summary["pacing"], "overruns": 5,
                                                        "overrun_budget": 4})
         return res
 
