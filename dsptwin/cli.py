@@ -151,7 +151,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         _print_summary(f"simulate {fw.controller} ({fw.arith}), payload {a.payload_kg} kg, {a.seconds} s",
                        summary)
         if a.out:
-            print(f"  results in {a.out}/ (trace.csv, summary.json, path.png, errors.png, voltages.png)")
+            print(f"  results in {a.out}/ (trace.csv, summary.json, path.png, angles.png, errors.png, "
+                  "voltages.png)")
     return 0
 
 

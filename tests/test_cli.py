@@ -27,7 +27,8 @@ def test_simulate_out_writes_trace_json_and_plots(tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert main(["simulate", "--seconds", "1", "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == [".dsptwin-result", "errors.png", "path.png", "summary.json", "trace.csv", "voltages.png"]
+    assert names == [".dsptwin-result", "angles.png", "errors.png", "path.png", "summary.json", "trace.csv",
+                     "voltages.png"]
     assert len((out / "trace.csv").read_text().splitlines()) == 1001
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left behind
 

@@ -90,8 +90,11 @@ def write_trace_csv(path: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarr
     np.savetxt(path, cols, delimiter=",", header=header, comments="", fmt="%.9g")
 
 
-def plot_trace(out_dir: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray) -> list[Path]:
-    """PNG plots: end-effector path, joint errors over time, voltages over time."""
+def plot_trace(out_dir: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray,
+               p_meas: np.ndarray | None = None, v_limit: float = 24.0) -> list[Path]:
+    """PNG plots of one run: ``path.png`` (desired, true and, given ``p_meas``, measured tip),
+    ``angles.png`` (desired, measured and true joint angles), ``errors.png`` (measured and true joint errors)
+    and ``voltages.png`` (commanded voltages with the +-``v_limit`` rails)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -99,14 +102,33 @@ def plot_trace(out_dir: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray
 
     title = f"{trace.meta.get('controller', '?')} ({trace.meta.get('arith', '?')})"
     paths = []
+
+    def save(fig: Any, name: str) -> None:
+        paths.append(out_dir / name)
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(p_des[:, 0] * 1e3, p_des[:, 1] * 1e3, "k--", lw=1, label="desired")
-    ax.plot(p_act[:, 0] * 1e3, p_act[:, 1] * 1e3, "C0", lw=1, label="actual")
+    ax.plot(p_act[:, 0] * 1e3, p_act[:, 1] * 1e3, "C0", lw=1, label="true tip")
+    if p_meas is not None:
+        ax.plot(p_meas[:, 0] * 1e3, p_meas[:, 1] * 1e3, "C1", lw=0.8, alpha=0.8, label="measured (encoders)")
     ax.set(xlabel="x [mm]", ylabel="y [mm]", title=f"End-effector path, {title}", aspect="equal")
     ax.legend()
-    paths.append(out_dir / "path.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "path.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j, (des, meas, true) in enumerate(zip(np.degrees(trace.q_des).T, np.degrees(trace.q_meas).T,
+                                              np.degrees(trace.q_true).T, strict=True)):
+        axs[j].plot(trace.t, des, "k--", lw=1, label="desired")
+        axs[j].plot(trace.t, meas, lw=0.8, label="measured (encoder)")
+        axs[j].plot(trace.t, true, lw=0.8, alpha=0.7, label="true link")
+        axs[j].set(ylabel=f"q{j + 1} [deg]")
+        axs[j].grid(alpha=0.3)
+    axs[0].legend(fontsize=8)
+    axs[0].set_title(f"Joint angles, {title}")
+    axs[1].set_xlabel("t [s]")
+    save(fig, "angles.png")
 
     err, true_err = np.degrees(trace.error), np.degrees(trace.true_error)
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -116,22 +138,22 @@ def plot_trace(out_dir: Path, trace: Trace, p_des: np.ndarray, p_act: np.ndarray
         axs[j].set(ylabel=f"e{j + 1} [deg]")
         axs[j].grid(alpha=0.3)
     axs[0].legend(fontsize=8)
-    axs[0].set_title(f"Joint errors, {title}")
+    axs[0].set_title(f"Joint errors (desired - actual), {title}")
     axs[1].set_xlabel("t [s]")
-    paths.append(out_dir / "errors.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "errors.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for j in range(2):
-        axs[j].plot(trace.t, trace.volts[:, j], lw=0.6)
-        axs[j].set(ylabel=f"V{j + 1} [V]", ylim=(-26, 26))
+        axs[j].plot(trace.t, trace.volts[:, j], lw=0.6, label="commanded")
+        for rail in (-v_limit, v_limit):
+            axs[j].axhline(rail, color="r", lw=0.8, ls=":",
+                           label=f"+-{v_limit:g} V supply" if rail > 0 else None)
+        axs[j].set(ylabel=f"V{j + 1} [V]", ylim=(-1.1 * v_limit, 1.1 * v_limit))
         axs[j].grid(alpha=0.3)
+    axs[0].legend(fontsize=8, loc="upper right")
     axs[0].set_title(f"Motor voltages, {title}")
     axs[1].set_xlabel("t [s]")
-    paths.append(out_dir / "voltages.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "voltages.png")
     return paths
 
 
@@ -162,5 +184,6 @@ def write_run(out_dir: str | os.PathLike[str], trace: Trace, plant_params: Plant
     with atomic_dir(out_dir, "simulate") as tmp:
         write_trace_csv(tmp / "trace.csv", trace, p_des, p_act)
         write_json(tmp / "summary.json", result)
-        plot_trace(tmp, trace, p_des, p_act)
+        plot_trace(tmp, trace, p_des, p_act, end_effector(trace.q_meas, arm),
+                   v_limit=plant_params.motors[0].V_supply)
     return result

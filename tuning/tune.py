@@ -478,6 +478,7 @@ def plot_convergence(path: Path, result: OptimizeResult, title: str, cost: str =
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     h = result.history
     it = np.arange(1, len(h) + 1)
@@ -486,6 +487,7 @@ def plot_convergence(path: Path, result: OptimizeResult, title: str, cost: str =
     mean = np.where(np.isfinite(h.mean_cost), h.mean_cost, np.nan)
     ax.semilogy(it, mean, alpha=0.6, label="population mean")
     ax.set(xlabel="iteration", ylabel=f"{cost.upper()} [deg]", title=title)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole numbers
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     fig.savefig(path, dpi=110)
