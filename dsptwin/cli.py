@@ -343,14 +343,15 @@ def _fault_config(a: argparse.Namespace) -> Any:
 
 
 def _stopped_early(command: str, summary: dict[str, Any]) -> int:
-    """Exit code 3 with one line on stderr when the run stopped early (lost peer, overload), else 0."""
+    """One line on stderr and exit code 3 when the run stopped early (lost peer, overload), 130 when Ctrl-C
+    stopped it (after its summary was printed and written), else 0."""
     from hil.canrun import stop_message
 
     message = stop_message(summary)
     if message is None:
         return 0
     print(f"dsptwin {command}: stopped: {message}", file=sys.stderr)
-    return 3
+    return 130 if summary.get("stop_reason") == "interrupted" else 3
 
 
 def cmd_hil(a: argparse.Namespace) -> int:
@@ -690,6 +691,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError, TimeoutError) as exc:  # bad input, unreadable file, absent CAN peer
         print(f"dsptwin {a.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C outside a loop that reports its partial run (start-up, writing)
+        print(f"dsptwin {a.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -251,6 +251,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 if not pacer.done(k):
                     stopped = "overload"
                     break
+        except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
+            stopped = "interrupted"
         finally:
             pacer.stop()
         for b in (fw_bus, pl_bus):
@@ -383,6 +385,9 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 if not pacer.done(k):
                     stopped = "overload"
                     break
+        except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
+            stopped = "interrupted"
+            ticks = node.enter_safe_state(ticks)
         finally:
             pacer.stop()
         complete = stopped == "completed"
@@ -423,6 +428,10 @@ def stop_message(summary: Mapping[str, object]) -> str | None:
                 f"(limit {lost['peer_timeout_s']:g} s) at t = {lost['t_s']:.3f} s; the "
                 f"{summary.get('role', 'other')} node put the drive in its safe state "
                 f"({summary['watchdog']['safe_state']}) and stopped")
+    if stopped == "interrupted":
+        return (f"interrupted (Ctrl-C) after {summary.get('ticks')} ticks; the drive was left in its safe "
+                f"state ({summary['watchdog']['safe_state']})" if "role" in summary
+                else f"interrupted (Ctrl-C) after {summary.get('ticks')} ticks")
     if stopped == "overload":
         pacing = summary.get("pacing", {})
         return (f"real-time overload: {pacing.get('overruns')} overruns exceeded the budget of "

@@ -173,3 +173,28 @@ def test_a_run_that_stops_early_exits_3_with_one_line(capsys, monkeypatch) -> No
     assert main(["hil", "--seconds", "0.05", "--interface", "virtual"]) == 3
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "real-time overload: 5 overruns exceeded the budget of 4" in err
+
+
+def test_ctrl_c_in_a_can_run_reports_the_run_so_far(fw, tmp_path) -> None:
+    def ctrl_c_at_100_ms(t: float) -> int:
+        if t >= 0.1:
+            raise KeyboardInterrupt
+        return 0
+
+    log = tmp_path / "run.asc"
+    res = run_can(fw, seconds=2.0, interface="virtual", channel=f"safe-{next(_chan)}", junk=ctrl_c_at_100_ms,
+                  log=log)
+    assert res.summary["stop_reason"] == "interrupted" and res.summary["ticks"] == 100
+    assert len(res.trace.t) == 100 and not log.exists() and (tmp_path / "run.partial.asc").is_file()
+    assert stop_message(res.summary) == "interrupted (Ctrl-C) after 100 ticks"
+
+
+def test_ctrl_c_in_hil_exits_130_with_one_line(capsys, monkeypatch) -> None:
+    import hil.canrun
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hil.canrun, "run_can", interrupted)
+    assert main(["hil", "--seconds", "0.05", "--interface", "virtual"]) == 130
+    assert capsys.readouterr().err == "dsptwin hil: interrupted\n"
