@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from safeio import atomic_write
+
 C_DIR = Path(__file__).resolve().parent / "c"
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-fPIC")
 SANITIZE_FLAGS = ("-fsanitize=undefined", "-fno-sanitize-recover")
@@ -28,11 +30,7 @@ _LOADED: dict[tuple[Path, bool], ctypes.CDLL] = {}
 
 def write_generated(path: Path, text: str) -> Path:
     """Write a generated C header (temp file + rename, so a build never sees half of it)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, text)
 
 
 def sources() -> list[Path]:

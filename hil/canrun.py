@@ -27,7 +27,6 @@ from firmware.registry import Firmware, make_firmware
 from hil.bus import open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
-from hil.files import atomic_write
 from hil.logs import FrameLog
 from hil.loop import Trace, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode
@@ -35,6 +34,7 @@ from hil.pacing import Lockstep, Realtime
 from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, load_database
 from hil.scenario import burst_frames
 from plant.robot import PlantParams
+from safeio import atomic_write
 
 MODES = ("lockstep", "realtime")
 ROLES = ("firmware", "plant")

@@ -1,9 +1,8 @@
 """Result files written so that nothing half-written is ever left behind, and nothing else is ever lost.
 
-:func:`atomic_write` writes a file under a temporary name in the target's folder, flushes it to disk and
-renames it over the target; :func:`atomic_dir` does the same for a whole result folder. Both give the
-result the permissions an ordinary ``open()`` would (``0666`` / ``0777`` less the umask), not the private
-``0600`` / ``0700`` of :mod:`tempfile`.
+:func:`atomic_dir` writes a whole result folder under a temporary name beside the target and renames it
+over the target when complete (single files: :func:`safeio.atomic_write`), with the permissions an ordinary
+``mkdir`` would give (``0777`` less the umask), not the private ``0700`` of :mod:`tempfile`.
 
 Result folders are marked: :func:`atomic_dir` writes a small JSON file :data:`MARKER` (``.dsptwin-result``)
 into every folder it makes, with the result's ``kind`` (one of :data:`RESULT_KINDS`), the marker's format
@@ -34,6 +33,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from safeio import umask
+
 #: The kinds of result folder, one per command that writes one.
 RESULT_KINDS = ("simulate", "tune", "study", "hil", "hil-node")
 
@@ -60,43 +61,6 @@ LEGACY_LAYOUTS: dict[str, tuple[frozenset[str], tuple[str, ...]]] = {
 
 class OutDirError(OSError):
     """A result folder that must not (or cannot) be written; raised before anything is written."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write(path: str | os.PathLike[str], data: bytes | str) -> Path:
-    """Write ``data`` (text is UTF-8 encoded) to ``path`` atomically.
-
-    Parameters
-    ----------
-    path : path-like
-        The target file; its folder must exist.
-    data : bytes or str
-        The whole content.
-
-    Returns
-    -------
-    Path
-        The written file.
-    """
-    path = Path(path)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def read_marker(folder: str | os.PathLike[str], label: str | None = None) -> dict[str, object] | None:
@@ -270,7 +234,7 @@ def atomic_dir(target: str | os.PathLike[str], kind: str) -> Iterator[Path]:
     try:
         yield tmp
         _write_marker(tmp, kind)
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, 0o777 & ~umask())
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

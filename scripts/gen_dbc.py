@@ -27,12 +27,12 @@ while a shaft moves less than 2**23 counts between two accepted frames).
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from cantools.database.can import Database, Message, Node, Signal
+
+from safeio import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC_PATH = ROOT / "hil" / "dsptwin.dbc"
@@ -98,15 +98,7 @@ def write_dbc(path: Path = DBC_PATH) -> Path:
     """Write the DBC text to ``path`` atomically (temporary file in the same folder, then rename)."""
     text = build_database().as_dbc_string()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, text)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,7 +21,7 @@ def test_import_contracts_hold() -> None:
 
 def test_packages_import() -> None:
     proc = subprocess.run(
-        [sys.executable, "-c", "import plant, firmware, hil, tuning, dsptwin"], cwd=ROOT, capture_output=True,
-        text=True,
+        [sys.executable, "-c", "import safeio, hardware, plant, firmware, hil, tuning, dsptwin"], cwd=ROOT,
+        capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr

@@ -28,7 +28,7 @@ import numpy as np
 
 from firmware import model as fw_model
 from firmware.registry import Firmware, controller_options
-from hil.files import atomic_write
+from safeio import atomic_write
 
 
 def encoded_layout(fw: Firmware) -> tuple[tuple[str, int], ...]:

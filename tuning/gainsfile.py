@@ -50,7 +50,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import tomli_w
 
-from hil.files import atomic_write
+from safeio import atomic_write
 from tuning.optimizer import Bounds
 
 if TYPE_CHECKING:

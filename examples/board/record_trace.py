@@ -39,9 +39,9 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from dsptwin import __version__  # noqa: E402
 from firmware.registry import CONTROLLER_NAMES, Firmware  # noqa: E402
-from hil.files import atomic_write  # noqa: E402
 from hil.loop import simulate  # noqa: E402
 from plant.robot import PlantParams  # noqa: E402
+from safeio import atomic_write  # noqa: E402
 from tuning.export import write_header  # noqa: E402
 from tuning.gainsfile import load_firmware_gains, read_gains  # noqa: E402
 

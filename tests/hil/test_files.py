@@ -12,10 +12,10 @@ from hil.files import (
     MARKER_VERSION,
     OutDirError,
     atomic_dir,
-    atomic_write,
     check_writable,
     read_marker,
 )
+from safeio import atomic_write
 
 
 def _names(folder: Path) -> list[str]:
