@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from dsptwin import __version__
+from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES
 
 CONTROLLERS = ("pid", "flic", "smc")
 COST_NAMES = ("mrse", "mae", "mrse+mae")  # hil.loop.COST_KINDS, without importing numba at start-up
@@ -328,7 +329,8 @@ def cmd_export_header(a: argparse.Namespace) -> int:
 
 def _can_kwargs(a: argparse.Namespace) -> dict[str, Any]:
     return {"mode": a.mode, "interface": a.interface, "channel": a.channel, "bitrate": a.bitrate,
-            "seed": a.seed, "log": a.log}
+            "seed": a.seed, "log": a.log, "overrun_budget": a.overrun_budget, "rt_priority": a.rt_priority,
+            "overrun_policy": a.overrun_policy, "host_floor_s": a.host_floor}
 
 
 FAULT_RATES = ("drop", "corrupt", "duplicate", "delay", "reorder")
@@ -379,8 +381,7 @@ def cmd_hil(a: argparse.Namespace) -> int:
         from hil.files import check_writable
 
         check_writable(a.out, "hil")
-    res = run_can(fw, gains, pp, a.seconds, faults=faults, overrun_budget=a.overrun_budget,
-                  rt_priority=a.rt_priority, **scenario_kwargs, **_can_kwargs(a))
+    res = run_can(fw, gains, pp, a.seconds, faults=faults, **scenario_kwargs, **_can_kwargs(a))
     summary = dict(res.summary)
     summary.update(_identity(fw, gains, a.payload_kg))
     if res.trace is not None and len(res.trace.t):
@@ -409,7 +410,16 @@ def _print_can_summary(s: dict[str, Any]) -> None:
     if "lateness_p99_us" in pacing:
         print(f"  {'lateness':<20} p50 {pacing['lateness_p50_us']:.0f} us, "
               f"p99 {pacing['lateness_p99_us']:.0f} us, max {pacing['lateness_max_us']:.0f} us, "
-              f"overruns {pacing['overruns']}")
+              f"overruns {pacing['overruns']} ({100 * pacing['overrun_fraction']:.2f} %), "
+              f"{pacing['overrun_policy']} policy, {pacing['rt_scheduler']} scheduler")
+    floor = pacing.get("host_floor")
+    if floor is not None:
+        def times(r: float | None) -> str:
+            return "n/a (floor 0)" if r is None else f"{r:.2f}x"
+        ratios = (times(pacing["overrun_ratio_to_floor"]), times(pacing["lateness_p99_ratio_to_floor"]))
+        print(f"  {'host floor':<20} {floor['seconds']:g} s, no work: p99 {floor['lateness_p99_us']:.0f} us, "
+              f"overruns {100 * floor['overrun_fraction']:.2f} %; the loop: overruns {ratios[0]}, "
+              f"p99 {ratios[1]} the floor's")
     print(f"  {'bus load':<20} {100 * bus.get('load_protocol', 0):.1f} % (protocol, worst-case stuffing), "
           f"{100 * bus.get('load_measured', 0):.1f} % measured")
     if bus.get("load_protocol", 0) > 1.0:
@@ -524,6 +534,17 @@ def _can_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="seed of fault injection and sensor noise")
     p.add_argument("--log", type=Path, default=None, help="write every frame (.blf, .asc, .log candump)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--overrun-budget", type=_bounded("overrun-budget", int, 0, 10**9), default=None,
+                   help="realtime: overruns tolerated before the run stops, exit code 3 (default 0.1 %% of "
+                        "the ticks)")
+    p.add_argument("--rt-priority", type=_bounded("rt-priority", int, 1, 99), default=None,
+                   help="realtime: run under SCHED_FIFO at this priority (1..99) where the OS allows it")
+    p.add_argument("--overrun-policy", choices=OVERRUN_POLICIES, default=DEFAULT_OVERRUN_POLICY,
+                   help="realtime: after a stall, skip to the next period boundary (one late tick, default) "
+                        "or catch up (late ticks back to back)")
+    p.add_argument("--host-floor", type=_bounded("host-floor", float, 0.0, 600.0, " s"), default=2.0,
+                   help="realtime: first measure the host floor (the same pacer with no work) for this long "
+                        "and report the loop's figures against it (s, default 2; 0: skip)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -640,11 +661,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", type=Path, default=None,
                    help="timed fault events (TOML: encoder_loss, pwm_loss, plant_stop, firmware_stop, burst, "
                         "clear_fault), see examples/scenarios/")
-    p.add_argument("--overrun-budget", type=_bounded("overrun-budget", int, 0, 10**9), default=None,
-                   help="realtime: overruns tolerated before the run stops, exit code 3 (default 0.1 %% of "
-                        "the ticks)")
-    p.add_argument("--rt-priority", type=_bounded("rt-priority", int, 1, 99), default=None,
-                   help="realtime: run under SCHED_FIFO at this priority (1..99) where the OS allows it")
     p.add_argument("--out", type=Path, default=None, help="directory for summary.json")
     p.set_defaults(func=cmd_hil)
 

@@ -30,7 +30,7 @@ from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
 from hil.logs import FrameLog
 from hil.loop import Trace, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode
-from hil.pacing import Lockstep, Realtime
+from hil.pacing import DEFAULT_OVERRUN_POLICY, Lockstep, Realtime, measure_host_floor
 from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, load_database
 from hil.scenario import burst_frames
 from plant.robot import PlantParams
@@ -38,6 +38,8 @@ from safeio import atomic_write
 
 MODES = ("lockstep", "realtime")
 ROLES = ("firmware", "plant")
+HOST_FLOOR_S = 2.0
+"""Default length (s) of the host-floor measurement before a real-time run (:func:`pacing_summary`)."""
 PEER_TIMEOUT_S = 0.5
 """Default silence (s) after which a one-node-per-process run declares its peer lost (:func:`run_node`)."""
 
@@ -79,6 +81,40 @@ def _rx_timeout(iface: str, mode: str, rx_timeout_s: float | None, dt: float) ->
     if iface == "virtual":
         return 0.0  # python-can's virtual bus delivers synchronously within the process
     return 0.05 if mode == "lockstep" else 0.4 * dt
+
+
+def _host_floor(seconds: float, dt: float, rt_priority: int | None, overrun_policy: str) -> dict | None:
+    """The host floor (:func:`hil.pacing.measure_host_floor`) for a real-time run, or None for 0 s."""
+    if not (math.isfinite(seconds) and seconds >= 0):
+        raise ValueError(f"host_floor_s = {seconds!r}: must be a finite number >= 0 s (0: not measured)")
+    if seconds == 0:
+        return None
+    return measure_host_floor(max(seconds, dt), dt, rt_priority=rt_priority, overrun_policy=overrun_policy)
+
+
+def _budget(given: int | None, n: int, floor: dict | None) -> int | None:
+    """The overrun budget of a real-time run: the one given, else twice what the host alone would cost
+    (the floor's overrun fraction over ``n`` ticks), at least 0.1 % of the ticks and 1; None without a
+    floor (the pacer's own default). A run then stops on overload only when the loop, not the host, is it."""
+    if given is not None or floor is None:
+        return given
+    return max(1, n // 1000, math.ceil(2.0 * floor["overrun_fraction"] * n))
+
+
+def _ratio(loop: float, floor: float) -> float | None:
+    return loop / floor if floor > 0 else None
+
+
+def pacing_summary(pacer: Lockstep, ticks: int, floor: dict | None) -> dict:
+    """The pacer's summary; for a real-time run with a measured floor also ``host_floor`` (the same pacer,
+    same process, no work, just before the run) and the loop-to-floor ratios ``overrun_ratio_to_floor`` and
+    ``lateness_p99_ratio_to_floor`` (None when the floor is 0: a ratio to nothing is no figure)."""
+    out = pacer.summary(ticks)
+    if floor is not None:
+        out["host_floor"] = floor
+        out["overrun_ratio_to_floor"] = _ratio(out["overrun_fraction"], floor["overrun_fraction"])
+        out["lateness_p99_ratio_to_floor"] = _ratio(out["lateness_p99_us"], floor["lateness_p99_us"])
+    return out
 
 
 def _wrap(bus: can.BusABC, faults: FaultConfig | None, windows: Sequence[Window],
@@ -147,7 +183,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             seed: int = 0, log: str | Path | None = None, clear_fault_at: Iterable[float] = (),
             cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
             rx_timeout_s: float | None = None, rt_priority: int | None = None,
-            junk: Callable[[float], int] | None = None) -> CanRun:
+            junk: Callable[[float], int] | None = None,
+            overrun_policy: str = DEFAULT_OVERRUN_POLICY, host_floor_s: float = HOST_FLOOR_S) -> CanRun:
     """Run firmware node and plant node in one process over one bus configuration.
 
     Parameters
@@ -180,7 +217,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     cmd_timeout_ms : float
         Plant-side command timeout (ms).
     overrun_budget : int, optional
-        Realtime overruns tolerated before the run stops (default 0.1 % of the ticks).
+        Realtime overruns tolerated before the run stops (default: twice the host floor's over the run, at
+        least 0.1 % of the ticks; 0.1 % without a floor).
     rx_timeout_s : float, optional
         How long each node waits for the other's frame (default 0 on the virtual bus, else 50 ms in lockstep
         and 0.4 periods in real time).
@@ -189,6 +227,11 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     junk : callable, optional
         ``junk(t) -> n``: the host puts ``n`` random frames (:func:`hil.scenario.burst_frames`) on the bus
         in the period starting at ``t``, before the firmware reads its ENCODER frame (a scenario's burst).
+    overrun_policy : {"skip", "catch-up"}
+        Realtime mode: the schedule after a stall (:data:`hil.pacing.OVERRUN_POLICIES`).
+    host_floor_s : float
+        Realtime mode: measure the host floor for this long first (0: not measured), see
+        :func:`pacing_summary`.
 
     The firmware's safe state (``fw.safe_state``) is also the plant driver's state on its command timeout.
 
@@ -231,7 +274,9 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                         cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors,
                         safe_state=fw.safe_state)
         clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
-        pacer = Realtime(n, dt, overrun_budget, rt_priority=rt_priority) if mode == "realtime" else Lockstep()
+        floor = _host_floor(host_floor_s, dt, rt_priority, overrun_policy) if mode == "realtime" else None
+        pacer = (Realtime(n, dt, _budget(overrun_budget, n, floor), rt_priority=rt_priority,
+                          overrun_policy=overrun_policy) if mode == "realtime" else Lockstep())
         ticks, stopped = 0, "completed"
         pacer.start()
         try:
@@ -270,7 +315,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             "bus": {"frames_by_id": {f"0x{i:03X}": c for i, c in sorted(host.by_id.items())},
                     "load_protocol": bus_load(protocol_frames().values(), bitrate),
                     "load_measured": measured_load(host.by_dlc, sim_s, bitrate) if sim_s > 0 else 0.0},
-            "pacing": pacer.summary(ticks),
+            "pacing": pacing_summary(pacer, ticks, floor),
             "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
                          "encoder_periods_missed": fwn.missed, **fwn.clear_summary(),
                          "status_frames": len(pln.status_log), "safe_state": fw.safe_state},
@@ -296,7 +341,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
              sensor_faults: Iterable[SensorFault] = (), seed: int = 0, log: str | Path | None = None,
              cmd_timeout_ms: float = 20.0, overrun_budget: int | None = None,
              rx_timeout_s: float | None = None, startup_timeout_s: float = 20.0,
-             peer_timeout_s: float = PEER_TIMEOUT_S) -> CanRun:
+             peer_timeout_s: float = PEER_TIMEOUT_S, rt_priority: int | None = None,
+             overrun_policy: str = DEFAULT_OVERRUN_POLICY, host_floor_s: float = HOST_FLOOR_S) -> CanRun:
     """Run one node (``"firmware"`` or ``"plant"``) in this process; the other runs elsewhere on the bus.
 
     The plant paces the loop (lockstep: it waits for each PWM frame; realtime: its own 1 kHz clock) after the
@@ -343,7 +389,10 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
         outer = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
         if writer is not None:
             bus = outer = _LoggingBus(bus, writer, now)
-        pacer = Realtime(n, dt, overrun_budget) if mode == "realtime" and role == "plant" else Lockstep()
+        paced = mode == "realtime" and role == "plant"
+        floor = _host_floor(host_floor_s, dt, rt_priority, overrun_policy) if paced else None
+        pacer = (Realtime(n, dt, _budget(overrun_budget, n, floor), rt_priority=rt_priority,
+                          overrun_policy=overrun_policy) if paced else Lockstep())
         stopped, ticks, lost = "completed", 0, None
         if role == "plant":
             sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
@@ -399,7 +448,7 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             "ticks": ticks, "seconds": ticks * dt, "stop_reason": stopped,
             "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: bus}),
             "bus": {"load_protocol": bus_load(protocol_frames().values(), bitrate)},
-            "pacing": pacer.summary(ticks),
+            "pacing": pacing_summary(pacer, ticks, floor),
             "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},
         }
         if lost is not None:

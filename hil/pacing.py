@@ -1,20 +1,78 @@
 """Pacing of the HIL loop: lockstep (as fast as possible, deterministic) or wall-clock real time.
 
-:class:`Realtime` starts tick ``k`` at ``t0 + k * period`` with a sleep/busy-wait hybrid (sleep until
-``spin_s`` before the deadline, then spin on ``time.perf_counter``), records each tick's lateness (start time
-minus deadline) in a preallocated array, and counts overruns: ticks whose work ended after the next tick's
-deadline. Like a real-time target's overload handler, the run stops once the overruns exceed the budget.
-Ticks are never skipped: simulated time stays ``k * period``.
+:class:`Realtime` paces tick ``k`` to a deadline on a grid of period boundaries with a sleep/busy-wait
+hybrid (sleep until ``spin_s`` before the deadline, then spin on ``time.perf_counter``), records each tick's
+lateness and work time in preallocated arrays, and counts overruns. Like a real-time target's overload
+handler, the run stops once the overruns exceed the budget. Simulated time is always ``k * period``: ticks
+are never dropped, only the wall-clock schedule may slip.
+
+Definitions (the same for the loop and for the host floor, :func:`measure_host_floor`, which runs the same
+pacer with no work):
+
+- deadline of tick ``k``: ``d_k = t0 + (k + m_k) * period``, where ``t0`` is one period after
+  :meth:`Realtime.start` and ``m_k`` the periods skipped before tick ``k`` (always 0 under ``catch-up``);
+- start of tick ``k``: ``s_k``, the first clock reading at or after ``d_k`` in :meth:`Realtime.wait`
+  (the call time itself when ``d_k`` has already passed);
+- lateness of tick ``k``: ``s_k - d_k`` (>= 0), under the policy in force;
+- end of tick ``k``: ``e_k``, the clock reading in :meth:`Realtime.done`; its work time is ``e_k - s_k``;
+- overrun: tick ``k`` overruns when ``e_k > d_k + period``, i.e. it did not finish inside its own period
+  slot (under ``catch-up`` the slot ends at the next tick's deadline). With no work, an overrun is a tick
+  that started more than one period late.
+
+Overrun policies (:data:`OVERRUN_POLICIES`), i.e. what happens to the schedule after a stall:
+
+- ``catch-up``: the deadlines stay at ``t0 + k * period``; after a stall the late ticks run back to back
+  until the schedule is caught up, so one stall of ``T`` seconds makes a burst of about
+  ``T / (period - work)`` late ticks (and as many overruns).
+- ``skip`` (the default, :data:`DEFAULT_OVERRUN_POLICY`): the first tick after a stall runs at once (late);
+  if it is a period or more late the schedule is re-anchored, ``m += floor(lateness / period)``, so that the
+  next deadline is the next period boundary after its start (the grid keeps its phase) and the skipped
+  boundaries are counted (``skipped_periods``). One stall makes one late tick instead of a burst.
+
+Why ``skip`` is the default for the twin: it is what the chip does. A C28x CPU-timer interrupt that fires
+while the ISR is still running latches one pending flag, so after an overrun exactly one ISR runs late and
+the next ones fall on the timer's grid again; missed timer periods are lost, not replayed back to back. A
+catch-up burst, by contrast, sends the other node frames several times faster than the bus schedule, and
+turns one host stall into many overruns of the overload budget.
+``benchmarks/realtime_pacing.py`` measures both policies against the host floor in one process.
+
+What the pacer does about the host, and what it leaves alone (``benchmarks/realtime_pacing.py`` measures
+each choice: ``--spin-study``, ``--host-study``): the garbage collector is paused for the run (its pauses
+would be the loop's, not the host's); the lateness and work records are preallocated and touched before
+``t0`` (no page faults or allocation of records per tick); the default ``spin_s`` (:data:`SPIN_S`) covers
+the bulk of ``time.sleep``'s wake-up overshoot on a virtual machine without spinning the whole period.
+Spinning the whole period keeps the core's caches hot (the loop's work runs faster) and wins on an idle
+host, but a thread that never sleeps loses the scheduler's wake-up preference, and on a loaded host it is
+preempted for whole time slices (and under ``SCHED_FIFO`` the kernel's RT bandwidth limit throttles it).
+The switch interval, CPU affinity and timer slack are left alone: the loop runs in a single Python
+thread (the switch interval never applies), and neither pinning nor a 1 ns timer slack moved the floor
+beyond its run-to-run spread. ``SCHED_FIFO`` (``rt_priority``, when
+permitted) is the one host setting that does.
 """
 
 from __future__ import annotations
 
 import gc
 import math
+import numbers
 import os
 import time
 
 import numpy as np
+
+OVERRUN_POLICIES = ("catch-up", "skip")
+"""What the schedule does after a stall (see the module docstring)."""
+
+DEFAULT_OVERRUN_POLICY = "skip"
+"""Default policy: one late tick per stall, like a latched timer interrupt on the chip."""
+
+SPIN_S = 3e-4
+"""Default busy-wait before each deadline (s); the rest of the wait is slept.
+
+A longer spin catches more of the sleep's wake-up overshoot (better on a quiet host); a shorter one uses less
+CPU, which keeps the scheduler's wake-up preference (better on a loaded one). Compare values on a given host
+with ``benchmarks/realtime_pacing.py --spin-study``.
+"""
 
 
 class Lockstep:
@@ -44,50 +102,88 @@ class Lockstep:
         return {"mode": self.mode, "wall_s": self.elapsed, "ticks_per_s": rate}
 
 
+def _finite(x: object) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _percentile_us(x: np.ndarray, q: float) -> float:
+    return float(np.percentile(x, q)) * 1e6 if x.size else 0.0
+
+
 class Realtime(Lockstep):
     """Wall-clock pacing at ``1 / period`` with lateness statistics and an overrun budget.
+
+    Deadlines, lateness, overruns and the policies are defined in the module docstring.
 
     Parameters
     ----------
     n_ticks : int
-        Ticks of the run (size of the lateness record).
+        Ticks of the run (size of the lateness record), >= 1.
     period : float
         Tick period (s), > 0.
     overrun_budget : int, optional
-        Overruns tolerated before the run is stopped (default: 0.1 % of ``n_ticks``, at least 1).
+        Overruns tolerated before the run is stopped (default: 0.1 % of ``n_ticks``, at least 1);
+        ``n_ticks`` or more never stops the run.
     spin_s : float
-        Busy-wait this long before each deadline (s); the rest is slept.
+        Busy-wait this long before each deadline (s), in ``[0, period]``; the rest is slept.
     rt_priority : int, optional
         Run under ``SCHED_FIFO`` at this priority (1..99) when the OS allows it (Linux, root or
-        CAP_SYS_NICE); whether it was applied is in the summary (``rt_scheduler``).
+        CAP_SYS_NICE); whether it was applied is in the summary (``rt_scheduler``). Keep ``spin_s`` well
+        below ``period`` then: a FIFO thread that never sleeps is throttled by ``sched_rt_runtime_us``.
+    overrun_policy : {"skip", "catch-up"}
+        What the schedule does after a stall (see :data:`OVERRUN_POLICIES`).
+
+    Attributes
+    ----------
+    lateness : ndarray
+        Lateness of each tick (s), ``n_ticks`` entries (the first ``ticks`` are valid).
+    work : ndarray
+        Work time of each tick, from its start to :meth:`done` (s).
+    overruns : int
+        Ticks that did not finish inside their period slot.
+    skipped_periods : int
+        Period boundaries skipped by re-anchoring (``skip`` only).
     """
 
     mode = "realtime"
 
     def __init__(self, n_ticks: int, period: float = 1e-3, overrun_budget: int | None = None,
-                 spin_s: float = 3e-4, rt_priority: int | None = None) -> None:
+                 spin_s: float = SPIN_S, rt_priority: int | None = None,
+                 overrun_policy: str = DEFAULT_OVERRUN_POLICY) -> None:
         if not (isinstance(n_ticks, int) and n_ticks >= 1):
             raise ValueError(f"n_ticks = {n_ticks!r}: must be an integer >= 1")
-        if not (math.isfinite(period) and period > 0):
+        if not (_finite(period) and period > 0):
             raise ValueError(f"period = {period!r}: must be a finite number > 0 s")
         if overrun_budget is None:
             overrun_budget = max(1, n_ticks // 1000)
         if not (isinstance(overrun_budget, int) and overrun_budget >= 0):
             raise ValueError(f"overrun_budget = {overrun_budget!r}: must be an integer >= 0")
-        if not (math.isfinite(spin_s) and 0 <= spin_s <= period):
-            raise ValueError(f"spin_s = {spin_s!r}: must be in [0, period]")
+        if not (_finite(spin_s) and 0 <= spin_s <= period):
+            raise ValueError(f"spin_s = {spin_s!r}: must be in [0, period = {period!r}] s")
         if rt_priority is not None and not (isinstance(rt_priority, int) and 1 <= rt_priority <= 99):
             raise ValueError(f"rt_priority = {rt_priority!r}: must be an integer in 1..99")
-        self.period, self.budget, self.spin = period, overrun_budget, spin_s
+        if overrun_policy not in OVERRUN_POLICIES:
+            raise ValueError(f"overrun_policy = {overrun_policy!r}: allowed {OVERRUN_POLICIES}")
+        self.period, self.budget, self.spin = float(period), overrun_budget, float(spin_s)
         self.rt_priority = rt_priority
+        self.overrun_policy = overrun_policy
+        self._skip = overrun_policy == "skip"
         self.rt_scheduler = "default"
         self.lateness = np.zeros(n_ticks, np.float64)
+        self.work = np.zeros(n_ticks, np.float64)
         self.overruns = 0
+        self.skipped_periods = 0
         self.ticks = 0
         self.stopped_by_overload = False
+        self._start = 0.0
+        self._slot_end = 0.0
 
     def start(self) -> None:
         """Start the clock one period from now; the garbage collector is paused to avoid its pauses."""
+        self.lateness.fill(0.0)  # touch the records' pages now, not on the first write of each page
+        self.work.fill(0.0)
+        self.overruns = self.skipped_periods = self.ticks = 0
+        self.stopped_by_overload = False
         self._gc = gc.isenabled()
         gc.disable()
         self._sched = None
@@ -102,22 +198,31 @@ class Realtime(Lockstep):
         self.t0 += self.period
 
     def wait(self, k: int) -> None:
-        """Wait for the deadline of tick ``k`` and record its lateness."""
-        deadline = self.t0 + k * self.period
-        now = time.perf_counter()
+        """Wait for the deadline of tick ``k``, record its lateness and, under ``skip``, re-anchor."""
+        period = self.period
+        deadline = self.t0 + (k + self.skipped_periods) * period
+        clock = time.perf_counter
+        now = clock()
         if deadline - now > self.spin:
             time.sleep(deadline - now - self.spin)
-        while (now := time.perf_counter()) < deadline:
+        while (now := clock()) < deadline:
             pass
-        self.lateness[k] = now - deadline
+        late = now - deadline
+        self.lateness[k] = late
+        self._start = now
+        self._slot_end = deadline + period
+        if late >= period and self._skip:
+            self.skipped_periods += int(late / period)  # next deadline: the next boundary after now
 
     def done(self, k: int) -> bool:
-        """Tick ``k``'s work finished: count an overrun if it ended past the next deadline.
+        """Tick ``k``'s work finished: count an overrun if it ended past the end of its period slot.
 
         Returns False when the overrun budget is exhausted (the run must stop).
         """
+        now = time.perf_counter()
         self.ticks = k + 1
-        if time.perf_counter() > self.t0 + (k + 1) * self.period:
+        self.work[k] = now - self._start
+        if now > self._slot_end:
             self.overruns += 1
             if self.overruns > self.budget:
                 self.stopped_by_overload = True
@@ -125,25 +230,88 @@ class Realtime(Lockstep):
         return True
 
     def stop(self) -> None:
-        """End of the run: restore the garbage collector."""
+        """End of the run: restore the scheduler and the garbage collector."""
         super().stop()
         if self._sched is not None:
             os.sched_setscheduler(0, *self._sched)
+            self._sched = None
         if self._gc:
             gc.enable()
 
     def summary(self, ticks: int) -> dict:
-        """Lateness p50/p99/max (microseconds), overruns and whether the overload handler stopped the run."""
-        lat = self.lateness[: self.ticks] * 1e6
+        """Lateness and work p50/p99/max (microseconds), overruns, policy and skipped periods.
+
+        Also whether the overload handler stopped the run and which scheduler ran it.
+        """
+        lat = self.lateness[: self.ticks]
+        work = self.work[: self.ticks]
         out = super().summary(ticks)
         out.update({
-            "lateness_p50_us": float(np.percentile(lat, 50)) if lat.size else 0.0,
-            "lateness_p99_us": float(np.percentile(lat, 99)) if lat.size else 0.0,
-            "lateness_max_us": float(lat.max()) if lat.size else 0.0,
+            "lateness_p50_us": _percentile_us(lat, 50),
+            "lateness_p99_us": _percentile_us(lat, 99),
+            "lateness_max_us": float(lat.max()) * 1e6 if lat.size else 0.0,
             "overruns": self.overruns,
             "overrun_fraction": self.overruns / max(1, self.ticks),
             "overrun_budget": self.budget,
             "stopped_by_overload": self.stopped_by_overload,
             "rt_scheduler": self.rt_scheduler,
+            "overrun_policy": self.overrun_policy,
+            "skipped_periods": self.skipped_periods,
+            "work_p50_us": _percentile_us(work, 50),
+            "work_p99_us": _percentile_us(work, 99),
+            "work_max_us": float(work.max()) * 1e6 if work.size else 0.0,
         })
         return out
+
+
+FLOOR_KEYS = ("seconds", "ticks", "overruns", "overrun_fraction", "lateness_p50_us", "lateness_p99_us",
+              "lateness_max_us", "skipped_periods", "overrun_policy", "rt_scheduler")
+"""Keys of :func:`measure_host_floor`'s result."""
+
+
+def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float = SPIN_S,
+                       rt_priority: int | None = None,
+                       overrun_policy: str = DEFAULT_OVERRUN_POLICY) -> dict:
+    """What the host alone costs real-time pacing: the same :class:`Realtime` pacer with no work per tick.
+
+    The run never stops on overload (the budget is every tick), so its figures are the floor the HIL loop's
+    own ``summary()["pacing"]`` figures can be compared with, measured the same way (module docstring).
+
+    Parameters
+    ----------
+    seconds : float
+        Length of the measurement (s), at least one period.
+    period : float
+        Tick period (s), > 0.
+    spin_s : float
+        Busy-wait before each deadline (s), in ``[0, period]`` (as :class:`Realtime`).
+    rt_priority : int, optional
+        ``SCHED_FIFO`` priority (1..99) when permitted (as :class:`Realtime`).
+    overrun_policy : {"skip", "catch-up"}
+        Schedule after a stall (as :class:`Realtime`); compare a loop with the floor of its own policy.
+
+    Returns
+    -------
+    dict
+        ``seconds`` (paced time, ticks * period), ``ticks``, ``overruns``, ``overrun_fraction``,
+        ``lateness_p50_us``, ``lateness_p99_us``, ``lateness_max_us``, ``skipped_periods``,
+        ``overrun_policy`` and ``rt_scheduler`` (:data:`FLOOR_KEYS`).
+    """
+    if not (_finite(period) and period > 0):
+        raise ValueError(f"period = {period!r}: must be a finite number > 0 s")
+    if not (_finite(seconds) and seconds >= period):
+        raise ValueError(f"seconds = {seconds!r}: must be a finite number >= period = {period!r} s")
+    n = int(round(seconds / period))
+    pacer = Realtime(n, period, overrun_budget=n, spin_s=spin_s, rt_priority=rt_priority,
+                     overrun_policy=overrun_policy)
+    wait, done = pacer.wait, pacer.done
+    pacer.start()
+    try:
+        for k in range(n):
+            wait(k)
+            done(k)
+    finally:
+        pacer.stop()
+    s = pacer.summary(pacer.ticks)
+    figures = {key: s[key] for key in FLOOR_KEYS if key not in ("seconds", "ticks")}
+    return {"seconds": pacer.ticks * period, "ticks": pacer.ticks, **figures}

@@ -165,6 +165,13 @@ class FrameCodec:
         self.message = message
         self.frame_id: int = message.frame_id
         self.values: dict[str, int] = {n: 0 for n in names}
+        # Raw range of each signal (the DBC's minimum/maximum through its scale and offset), checked here
+        # once per value instead of by cantools' strict mode on every signal of every frame.
+        self._raw_range: dict[str, tuple[float, float]] = {}
+        for s in message.signals:
+            lo = -math.inf if s.minimum is None else (s.minimum - s.offset) / s.scale
+            hi = math.inf if s.maximum is None else (s.maximum - s.offset) / s.scale
+            self._raw_range[s.name] = (min(lo, hi), max(lo, hi))
         self._id_bytes = bytes((self.frame_id & 0xFF, self.frame_id >> 8))
         self.frame = can.Message(arbitration_id=self.frame_id, is_extended_id=False,
                                  data=bytearray(message.length), dlc=message.length)
@@ -185,15 +192,19 @@ class FrameCodec:
         can.Message
             The codec's single frame object, overwritten by every call.
         """
-        v = self.values
+        v, ranges = self.values, self._raw_range
         for k, x in values.items():
-            if k not in v:
+            r = ranges.get(k)
+            if r is None:
                 raise ValueError(f"message {self.message.name}: unknown signal {k!r}; allowed {sorted(v)}")
+            if not r[0] <= x <= r[1]:
+                raise ValueError(f"message {self.message.name}: {k} = {x!r}: allowed "
+                                 f"{r[0]:.0f}..{r[1]:.0f} (raw)")
             v[k] = x
         self.counter = (self.counter + 1) % COUNTER_MOD if counter is None else counter % COUNTER_MOD
         v["Counter"] = self.counter
         v["Checksum"] = 0
-        data = self.message.encode(v, scaling=False, strict=True)
+        data = self.message.encode(v, scaling=False, strict=False)  # every value was range-checked above
         crc = crc8_j1850(self._id_bytes + data[:-1])
         frame = self.frame
         buf = frame.data

@@ -1,0 +1,184 @@
+"""Real-time pacing: the overrun policies, the host floor and argument checks.
+
+The exact figures come from a fake clock (``hil.pacing.time`` replaced: sleeping advances it exactly, every
+reading advances it by 1 ns); the tests on the real clock inject a 20 ms stall and assert only structural
+facts with wide margins, so that a stalling 2-core VM cannot make them fail.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from hil import pacing
+from hil.pacing import FLOOR_KEYS, OVERRUN_POLICIES, SPIN_S, Realtime, measure_host_floor
+
+OLD_KEYS = {"mode", "wall_s", "ticks_per_s", "lateness_p50_us", "lateness_p99_us", "lateness_max_us",
+            "overruns", "overrun_fraction", "overrun_budget", "stopped_by_overload", "rt_scheduler"}
+
+
+class FakeClock:
+    """``perf_counter`` and ``sleep`` of a clock that only moves when told (and 1 ns per reading)."""
+
+    def __init__(self, oversleep: dict[int, float] | None = None) -> None:
+        self.t = 100.0
+        self.sleeps = 0
+        self.oversleep = oversleep or {}  # sleep call number -> extra seconds (a host stall)
+
+    def perf_counter(self) -> float:
+        self.t += 1e-9
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        assert s >= 0
+        self.t += s + self.oversleep.get(self.sleeps, 0.0)
+        self.sleeps += 1
+
+    def stall(self, s: float) -> None:
+        self.t += s
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> FakeClock:
+    fake = FakeClock()
+    monkeypatch.setattr(pacing, "time", fake)
+    return fake
+
+
+def _run(pacer: Realtime, n: int, stall_at: int, stall_s: float, stall=time.sleep) -> None:
+    pacer.start()
+    try:
+        for k in range(n):
+            pacer.wait(k)
+            if k == stall_at:
+                stall(stall_s)
+            assert pacer.done(k)
+    finally:
+        pacer.stop()
+
+
+@pytest.mark.parametrize("policy", OVERRUN_POLICIES)
+def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
+    p = Realtime(30, 1e-3, overrun_budget=30, spin_s=0.0, overrun_policy=policy)
+    _run(p, 30, 10, 5.5e-3, clock.stall)
+    late = p.lateness * 1e3  # ms
+    assert p.ticks == 30  # no tick is dropped
+    assert np.all(late[:11] < 1e-3) and p.work[10] == pytest.approx(5.5e-3, abs=1e-6)
+    if policy == "catch-up":  # the burst: 4.5, 3.5, 2.5, 1.5, 0.5 ms late, then on time
+        assert late[11:16] == pytest.approx([4.5, 3.5, 2.5, 1.5, 0.5], abs=1e-4)
+        assert np.all(late[16:] < 1e-3)
+        assert p.overruns == 5 and p.skipped_periods == 0  # ticks 10..14 end past their slot
+    else:  # one late tick, then the next boundary of the same grid
+        assert late[11] == pytest.approx(4.5, abs=1e-4)
+        assert np.all(late[12:] < 1e-3)
+        assert p.overruns == 2 and p.skipped_periods == 4  # tick 10 (its work) and tick 11 (its start)
+        deadline_12 = p.t0 + (12 + p.skipped_periods) * p.period
+        start_11 = p.t0 + 11 * p.period + p.lateness[11]
+        assert 0 < deadline_12 - start_11 <= p.period
+    s = p.summary(30)
+    assert OLD_KEYS | {"overrun_policy", "skipped_periods"} <= set(s)
+    assert s["overrun_policy"] == policy and s["skipped_periods"] == p.skipped_periods
+    assert s["lateness_max_us"] == pytest.approx(4500, abs=0.1)
+
+
+@pytest.mark.parametrize(("policy", "overruns", "skipped"), [("catch-up", 3, 0), ("skip", 1, 3)])
+def test_host_floor_counts_a_host_stall_like_the_loop(policy: str, overruns: int, skipped: int,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    fake = FakeClock(oversleep={5: 3.5e-3})  # the 6th sleep wakes 3.5 ms late
+    monkeypatch.setattr(pacing, "time", fake)
+    f = measure_host_floor(0.05, spin_s=0.0, overrun_policy=policy)
+    assert set(f) == set(FLOOR_KEYS) and f["ticks"] == 50 and f["seconds"] == pytest.approx(0.05)
+    assert f["overruns"] == overruns and f["skipped_periods"] == skipped
+    assert f["overrun_fraction"] == pytest.approx(overruns / 50)
+    assert f["lateness_max_us"] == pytest.approx(3500, abs=0.1) and f["overrun_policy"] == policy
+
+
+def test_host_floor_real_clock_keys_and_never_stops() -> None:
+    f = measure_host_floor(0.05)
+    assert set(f) == set(FLOOR_KEYS) and f["ticks"] == 50
+    assert 0 <= f["overruns"] <= 50 and f["overrun_fraction"] == f["overruns"] / 50
+    assert 0 <= f["lateness_p50_us"] <= f["lateness_p99_us"] <= f["lateness_max_us"]
+    assert f["overrun_policy"] == pacing.DEFAULT_OVERRUN_POLICY and f["rt_scheduler"] == "default"
+    # 2000 ticks of 20 us with the Python overhead: overruns are likely, the run never stops
+    g = measure_host_floor(0.04, period=2e-5, spin_s=0.0, overrun_policy="catch-up")
+    assert g["ticks"] == 2000 and g["seconds"] == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize("policy", OVERRUN_POLICIES)
+def test_a_real_20ms_stall(policy: str) -> None:
+    period, n, at, stall = 2e-3, 40, 10, 20e-3
+    p = Realtime(n, period, overrun_budget=n, overrun_policy=policy)
+    _run(p, n, at, stall)
+    assert p.ticks == n
+    late = p.lateness / period  # in periods
+    after = late[at + 1: at + 11]
+    # the first tick after the stall starts ~9 periods late under either policy (more if the VM stalled too)
+    assert after[0] >= 6
+    if policy == "catch-up":  # a burst: ~9 ticks at least half a period late, none skipped
+        assert np.count_nonzero(after >= 0.5) >= 6 and p.skipped_periods == 0 and p.overruns >= 6
+    else:  # one late tick; a host stall of its own could add one or two more
+        assert np.count_nonzero(after[1:] >= 0.5) <= 3 and p.skipped_periods >= 6 and p.overruns >= 2
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"seconds": 0.0}, "seconds"), ({"seconds": -1.0}, "seconds"), ({"seconds": math.nan}, "seconds"),
+    ({"seconds": math.inf}, "seconds"), ({"seconds": 1e-4}, "seconds"), ({"seconds": "1"}, "seconds"),
+    ({"period": 0.0}, "period"), ({"period": math.nan}, "period"), ({"period": None}, "period"),
+    ({"spin_s": 2e-3}, "spin_s"), ({"spin_s": -1e-4}, "spin_s"), ({"spin_s": math.nan}, "spin_s"),
+    ({"rt_priority": 0}, "rt_priority"), ({"rt_priority": 100}, "rt_priority"),
+    ({"overrun_policy": "drop"}, "overrun_policy"), ({"overrun_policy": "skip "}, "overrun_policy"),
+])
+def test_host_floor_argument_errors(kwargs: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{field} = "):
+        measure_host_floor(**{"seconds": 0.01, **kwargs})
+
+
+@pytest.mark.parametrize(("args", "kwargs", "field"), [
+    ((0,), {}, "n_ticks"), ((10.0,), {}, "n_ticks"), ((10, 0.0), {}, "period"), ((10, -1e-3), {}, "period"),
+    ((10,), {"overrun_budget": -1}, "overrun_budget"), ((10,), {"overrun_budget": 1.5}, "overrun_budget"),
+    ((10,), {"spin_s": 1.5e-3}, "spin_s"), ((10,), {"rt_priority": 0}, "rt_priority"),
+    ((10,), {"overrun_policy": "catchup"}, "overrun_policy"),
+    ((10,), {"overrun_policy": None}, "overrun_policy"),
+])
+def test_realtime_argument_errors(args: tuple, kwargs: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{field} = "):
+        Realtime(*args, **kwargs)
+
+
+def test_defaults_and_backwards_compatible_construction() -> None:
+    p = Realtime(100, 1e-3, None, rt_priority=None)  # as hil.canrun builds it
+    assert p.budget == 1 and p.spin == SPIN_S and p.overrun_policy == pacing.DEFAULT_OVERRUN_POLICY
+    assert pacing.DEFAULT_OVERRUN_POLICY in OVERRUN_POLICIES
+    assert Realtime(10, np.float64(1e-3)).period == 1e-3  # numpy scalars are numbers too
+
+
+def test_a_realtime_can_run_reports_its_host_floor_and_the_ratios(capsys) -> None:
+    """issue 9 item 10: pacing.host_floor.* beside the loop's own pacing figures, in the JSON summary."""
+    import json
+
+    from dsptwin.cli import main
+
+    code = main(["hil", "--mode", "realtime", "--seconds", "0.3", "--host-floor", "0.2", "--interface",
+                 "virtual", "--overrun-budget", "300", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert code == 0 and s["stop_reason"] == "completed"
+    pacing, floor = s["pacing"], s["pacing"]["host_floor"]
+    assert floor["ticks"] == 200 and {"overrun_fraction", "lateness_p99_us"} <= set(floor)
+    assert {"overrun_fraction", "lateness_p99_us", "overrun_policy", "skipped_periods"} <= set(pacing)
+    for key, loop, base in (("overrun_ratio_to_floor", "overrun_fraction", "overrun_fraction"),
+                            ("lateness_p99_ratio_to_floor", "lateness_p99_us", "lateness_p99_us")):
+        ratio = pacing[key]
+        assert (ratio is None) == (floor[base] == 0)
+        assert ratio is None or ratio == pacing[loop] / floor[base]
+
+
+def test_the_default_overrun_budget_allows_for_the_host_floor() -> None:
+    from hil.canrun import _budget
+
+    assert _budget(None, 28_000, None) is None  # no floor: the pacer's own default (0.1 %)
+    assert _budget(None, 28_000, {"overrun_fraction": 0.0}) == 28
+    assert _budget(None, 28_000, {"overrun_fraction": 0.005}) == 280  # twice the host's own 0.5 %
+    assert _budget(7, 28_000, {"overrun_fraction": 0.005}) == 7  # a given budget is kept
