@@ -547,6 +547,15 @@ def _can_options(p: argparse.ArgumentParser) -> None:
                         "and report the loop's figures against it (s, default 2; 0: skip)")
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Wraps a description to the terminal as argparse does; keeps the epilog's examples line by line."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``dsptwin`` argument parser."""
     ap = argparse.ArgumentParser(prog="dsptwin", description=__doc__.splitlines()[0])
@@ -555,7 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "simulate", help="run the 28 s task on the direct loop and print the metrics",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Run the firmware (ISR + controller, IQ or float32) against the plant in one process, "
                     "without CAN, over the study's task (4 s approach, three 8 s circles), and print the "
                     "tracking metrics (MRSE, MAE, end-effector errors, voltages).",
@@ -569,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "tune", help="tune the gains by PSO (or DE / GA) on the batched direct loop",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Tune one controller's gains offline: every particle is a full closed-loop run of the "
                     "task on the compiled direct loop (batched over the swarm), the cost is MRSE (or MAE), "
                     "linearised-unstable gain sets are screened out first. The best gains leave as a gains "
@@ -632,7 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "export-header", help="write a C header of the gains in a gains file",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Encode a gains file's SI gains for the firmware (IQ constants or float32, with the "
                     "controller's options) and write them as a C header that firmware/c compiles against.",
         epilog="example:\n  dsptwin export-header --gains runs/tune-pid/gains.toml --out runs/gains_pid.h")
@@ -645,7 +654,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "hil", help="run firmware and plant nodes over CAN in one process",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="The HIL loop: the firmware node and the plant node exchange the frames of "
                     "hil/dsptwin.dbc over a python-can bus (vcan0 when it is up, else python-can's virtual "
                     "bus), in lockstep (deterministic, equals the direct loop bit for bit) or at 1 kHz wall "
@@ -666,7 +675,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "hil-node", help="run one node (firmware or plant) on a CAN bus",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Run one node of the HIL loop in this process; the other runs in another process or "
                     "on real hardware on the same bus (socketcan, udp_multicast, or an adapter: not "
                     "python-can's in-process virtual bus). A node whose peer is silent for --peer-timeout "
@@ -688,7 +697,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "bus-load", help="print the protocol's bus load (worst-case bit stuffing)",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Bits per frame (classic CAN, 11-bit IDs, worst-case stuffing) times the frame rates of "
                     "the protocol, as a fraction of the bit rate.",
         epilog="example:\n  dsptwin bus-load --bitrate 500000")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -219,3 +220,14 @@ def test_hil_json_shares_the_vocabulary_and_its_bus_load_follows_the_bitrate(
     assert s["bus"]["load_protocol"] == bus_load(protocol_frames().values(), 125_000) > 2.0
     main(["bus-load", "--bitrate", "125000"])
     assert f"total {100 * s['bus']['load_protocol']:.2f} %" in capsys.readouterr().out
+
+
+def test_every_subcommand_has_a_description_an_example_and_explained_options() -> None:
+    from dsptwin.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        assert parser.description and len(parser.description) > 60, name
+        assert "dsptwin " + name in (parser.epilog or "") + parser.description, name  # an example
+        for action in parser._actions:
+            assert action.help, (name, action.dest)
