@@ -455,10 +455,7 @@ def _node_trace(role: str, res: Any) -> Any:
     from hil.loop import Trace
 
     if role == "firmware":
-        dbg = res.extra["dbg"].astype(np.float64)
-        n = dbg.shape[0]
-        return Trace(t=np.arange(n) * 1e-3, q_des=dbg[:, 0:2].copy(), q_true=np.full((n, 2), np.nan),
-                     q_meas=dbg[:, 2:4].copy(), volts=dbg[:, 4:6].copy(), fault=dbg[:, 6].astype(np.int64))
+        return Trace.from_dbg(res.extra["dbg"])
     tr = res.trace
     tr.q_des = np.array([reference(MODEL, k)[:2] for k in range(len(tr.t))], np.float64).reshape(-1, 2)
     return tr

@@ -35,7 +35,8 @@ samples are missing), ``SYS_CLEAR_REFUSED`` clear requests refused since power-u
 state of the safe state (a configuration register set at power-up by :func:`new_sys_state`:
 :data:`hardware.driver.DRIVE_BRAKE` by default, or ``DRIVE_COAST``).
 
-Outputs. ``pwm_out`` (int64[:data:`N_PWM`]) = ``(cmp1, dir1, cmp2, dir2, drive)``: the ePWM compare values,
+Outputs (their layouts: :data:`PWM`, :data:`DBG`). ``pwm_out`` (int64[:data:`N_PWM`]) = ``(cmp1, dir1,
+cmp2, dir2, drive)``: the ePWM compare values,
 the direction pins and the driver state lines (:mod:`hardware.driver`: ``DRIVE_ON`` while running, the
 ``SYS_SAFE`` state while latched). ``dbg`` (float32[:data:`N_DBG`]) = ``(q_des1, q_des2, q_meas1, q_meas2,
 v1, v2, fault_flags, state)``.
@@ -64,6 +65,7 @@ from firmware import peripherals as P
 from firmware import qformats as Q
 from firmware.arith import Arith
 from firmware.kernel import closure_kernel, kernel
+from firmware.layout import Layout
 from firmware.model import MODEL, feedforward
 from firmware.trajectory import reference
 from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_BRAKE, DRIVE_COAST, DRIVE_ON, safe_drive
@@ -82,9 +84,15 @@ FAULT_WATCHDOG = 1
 FAULT_RANGE = 2
 FAULT_NONFINITE = 4
 WATCHDOG_TICKS = 20
-N_PWM = 5
-PWM_CMP1, PWM_DIR1, PWM_CMP2, PWM_DIR2, PWM_DRIVE = range(N_PWM)
-N_DBG = 8
+PWM = Layout("ISR pwm_out", ("cmp1", "dir1", "cmp2", "dir2", "drive"))
+"""``pwm_out``: ePWM compare values, direction pins, driver state (:mod:`hardware.driver`)."""
+DBG = Layout("ISR dbg", ("q_des1", "q_des2", "q_meas1", "q_meas2", "v1", "v2", "fault_flags", "state"))
+"""``dbg``: desired and measured joint angles (rad), commanded voltages (V), fault flags, state (float32)."""
+N_PWM = len(PWM)
+PWM_CMP1, PWM_DIR1, PWM_CMP2, PWM_DIR2, PWM_DRIVE = (PWM.index(f) for f in PWM.fields)
+N_DBG = len(DBG)
+(DBG_Q_DES1, DBG_Q_DES2, DBG_Q_MEAS1, DBG_Q_MEAS2, DBG_V1, DBG_V2, DBG_FAULT, DBG_STATE) = (
+    DBG.index(f) for f in DBG.fields)
 
 
 def new_sys_state(safe_state: str = DEFAULT_SAFE_STATE) -> np.ndarray:
@@ -226,14 +234,14 @@ def make_isr(make_step, A: Arith, n_ctrl: int, model: np.ndarray = MODEL):
         pwm_out[PWM_CMP2] = cmp2
         pwm_out[PWM_DIR2] = dir2
         pwm_out[PWM_DRIVE] = drive
-        dbg[0] = rq1
-        dbg[1] = rq2
-        dbg[2] = qm1
-        dbg[3] = qm2
-        dbg[4] = to_f32(v1, Q.Q_VOLT)
-        dbg[5] = to_f32(v2, Q.Q_VOLT)
-        dbg[6] = np.float32(sys_state[SYS_FAULT])
-        dbg[7] = np.float32(sys_state[SYS_STATE])
+        dbg[DBG_Q_DES1] = rq1
+        dbg[DBG_Q_DES2] = rq2
+        dbg[DBG_Q_MEAS1] = qm1
+        dbg[DBG_Q_MEAS2] = qm2
+        dbg[DBG_V1] = to_f32(v1, Q.Q_VOLT)
+        dbg[DBG_V2] = to_f32(v2, Q.Q_VOLT)
+        dbg[DBG_FAULT] = np.float32(sys_state[SYS_FAULT])
+        dbg[DBG_STATE] = np.float32(sys_state[SYS_STATE])
         sys_state[SYS_K] = k + 1
 
     return closure_kernel(isr)

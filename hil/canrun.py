@@ -68,9 +68,7 @@ def _check_mode(mode: str) -> None:
 def _trace(fwn: FirmwareNode | None, pln: PlantNode | None, ticks: int, dt: float) -> Trace | None:
     if fwn is None or pln is None:
         return None
-    dbg = fwn.record_dbg[:ticks].astype(np.float64)
-    return Trace(t=np.arange(ticks) * dt, q_des=dbg[:, 0:2].copy(), q_true=pln.record_q[:ticks].copy(),
-                 q_meas=dbg[:, 2:4].copy(), volts=dbg[:, 4:6].copy(), fault=dbg[:, 6].astype(np.int64))
+    return Trace.from_dbg(fwn.record_dbg[:ticks], pln.record_q[:ticks], dt)
 
 
 def _rx_timeout(iface: str, mode: str, rx_timeout_s: float | None, dt: float) -> float:

@@ -28,8 +28,25 @@ import numba
 import numpy as np
 
 from firmware import peripherals
-from firmware.isr import N_DBG, N_PWM, PWM_DRIVE
+from firmware.isr import (
+    DBG,
+    DBG_FAULT,
+    DBG_Q_DES1,
+    DBG_Q_DES2,
+    DBG_Q_MEAS1,
+    DBG_Q_MEAS2,
+    DBG_V1,
+    DBG_V2,
+    N_DBG,
+    N_PWM,
+    PWM_CMP1,
+    PWM_CMP2,
+    PWM_DIR1,
+    PWM_DIR2,
+    PWM_DRIVE,
+)
 from firmware.kernel import closure_kernel
+from firmware.layout import Layout
 from firmware.registry import Firmware
 from plant.robot import (
     S_ILIM1,
@@ -47,9 +64,13 @@ from plant.robot import (
 #: Cost given to a run stopped early (diverged or saturated for too long), plus the fraction not run.
 PENALTY_COST = 1.0e3
 
-#: Indices of the per-tick record written by the loop kernels.
-R_QD1, R_QD2, R_Q1, R_Q2, R_QM1, R_QM2, R_V1, R_V2, R_FAULT, R_C1, R_C2 = range(11)
-N_RECORD = 11
+RECORD = Layout("loop record", ("q_des1", "q_des2", "q_true1", "q_true2", "q_meas1", "q_meas2", "v1", "v2",
+                                "fault_flags", "count1", "count2"))
+"""The per-tick record the loop kernels write: the ISR's debug outputs (:data:`firmware.isr.DBG`), the true
+link angles and the encoder counts the ISR read (float64)."""
+N_RECORD = len(RECORD)
+(R_QD1, R_QD2, R_Q1, R_Q2, R_QM1, R_QM2, R_V1, R_V2, R_FAULT, R_C1, R_C2) = (
+    RECORD.index(f) for f in RECORD.fields)
 
 #: Tuning costs the loop kernels can accumulate (study eq. 28a, 28b and their equal-weight sum), degrees.
 COST_KINDS = {"mrse": 0, "mae": 1, "mrse+mae": 2}
@@ -119,6 +140,18 @@ class Trace:
     stop_reason: str = "completed"
     meta: dict = field(default_factory=dict)
 
+    @classmethod
+    def from_dbg(cls, dbg: np.ndarray, q_true: np.ndarray | None = None, dt: float = 1e-3) -> Trace:
+        """The trace of recorded ISR debug outputs (rows of :data:`firmware.isr.DBG`), e.g. a CAN node's;
+        ``q_true`` (rad, shape (N, 2)) when the true arm was recorded too, else NaN."""
+        d = np.asarray(dbg, np.float64)
+        n = d.shape[0]
+        col = DBG.columns
+        true = np.full((n, 2), np.nan) if q_true is None else np.asarray(q_true, np.float64).copy()
+        return cls(t=np.arange(n) * dt, q_des=col(d, "q_des1", "q_des2"), q_true=true,
+                   q_meas=col(d, "q_meas1", "q_meas2"), volts=col(d, "v1", "v2"),
+                   fault=d[:, DBG.index("fault_flags")].astype(np.int64))
+
     @property
     def error(self) -> np.ndarray:
         """Tracking error as the firmware measures it, q_des - q_meas (rad), shape (N, 2)."""
@@ -160,14 +193,15 @@ def _make_tick(isr, step):
         # eQEP position counters are 32-bit and wrap.
         isr(sys_state, ctrl_state, gains, counts[0] & 0xFFFFFFFF, counts[1] & 0xFFFFFFFF, True, pwm, dbg)
         # The ISR's driver-state lines (the CAN PWM frame's Drive signal): drive, or the latched safe state.
-        step(pstate, pcoef, pwm[0] * inv_tbprd, pwm[1], pwm[2] * inv_tbprd, pwm[3], pwm[PWM_DRIVE], counts)
-        rec[R_QD1] = dbg[0]
-        rec[R_QD2] = dbg[1]
-        rec[R_QM1] = dbg[2]
-        rec[R_QM2] = dbg[3]
-        rec[R_V1] = dbg[4]
-        rec[R_V2] = dbg[5]
-        rec[R_FAULT] = dbg[6]
+        step(pstate, pcoef, pwm[PWM_CMP1] * inv_tbprd, pwm[PWM_DIR1], pwm[PWM_CMP2] * inv_tbprd,
+             pwm[PWM_DIR2], pwm[PWM_DRIVE], counts)
+        rec[R_QD1] = dbg[DBG_Q_DES1]
+        rec[R_QD2] = dbg[DBG_Q_DES2]
+        rec[R_QM1] = dbg[DBG_Q_MEAS1]
+        rec[R_QM2] = dbg[DBG_Q_MEAS2]
+        rec[R_V1] = dbg[DBG_V1]
+        rec[R_V2] = dbg[DBG_V2]
+        rec[R_FAULT] = dbg[DBG_FAULT]
 
     return closure_kernel(tick)
 
@@ -329,14 +363,15 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantP
     k, reason = run_one(sys_state, ctrl_state, encoded, pstate, pcoef, n_ticks, 1.0 / fw.tbprd, record,
                         _limits(early_stop, dt), cost)
     record = record[:k]
+    col = RECORD.columns
     return Trace(
         t=np.arange(k) * dt,
-        q_des=record[:, [R_QD1, R_QD2]],
-        q_true=record[:, [R_Q1, R_Q2]],
-        q_meas=record[:, [R_QM1, R_QM2]],
-        volts=record[:, [R_V1, R_V2]],
+        q_des=col(record, "q_des1", "q_des2"),
+        q_true=col(record, "q_true1", "q_true2"),
+        q_meas=col(record, "q_meas1", "q_meas2"),
+        volts=col(record, "v1", "v2"),
         fault=record[:, R_FAULT].astype(np.int64),
-        counts=record[:, [R_C1, R_C2]].astype(np.int64),
+        counts=col(record, "count1", "count2").astype(np.int64),
         stop_reason=STOP_NAMES[int(reason)],
         meta={"controller": fw.controller, "arith": fw.arith, "cost_loop": float(cost[0]),
               "mrse_deg_loop": float(cost[1]),

@@ -60,7 +60,7 @@ typedef int32_t ctrl_t;
 static int64_t sys_state[N_SYS];
 static ctrl_t ctrl_state[N_ISR + BOARD_N_CTRL];
 static int64_t pwm[N_PWM]; /* (cmp1, dir1, cmp2, dir2, drive), layout PWM_* of isr.h */
-static float dbg[N_DBG];   /* (q_des1, q_des2, q_meas1, q_meas2, v1, v2, fault_flags, state) */
+static float dbg[N_DBG];   /* (q_des1, q_des2, q_meas1, q_meas2, v1, v2, fault_flags, state): DBG_* */
 
 static void board_init(void)
 {
@@ -235,15 +235,15 @@ static int same_f32(float a, float b)
 
 static void debug_log(const float *d)
 {
-    const double e1 = (double)d[0] - (double)d[2];
-    const double e2 = (double)d[1] - (double)d[3];
+    const double e1 = (double)d[DBG_Q_DES1] - (double)d[DBG_Q_MEAS1];
+    const double e2 = (double)d[DBG_Q_DES2] - (double)d[DBG_Q_MEAS2];
     acc_rse += sqrt(e1 * e1 + e2 * e2);
     acc_ae += fabs(e1) + fabs(e2);
-    if (!same_f32(d[4], row.v1) || !same_f32(d[5], row.v2)) {
+    if (!same_f32(d[DBG_V1], row.v1) || !same_f32(d[DBG_V2], row.v2)) {
         if (volt_mismatches++ == 0) {
             first_mismatch = periods;
             printf("period %lld: C commands %.9g V, %.9g V; the Python ISR %.9g V, %.9g V\n",
-                   (long long)periods, (double)d[4], (double)d[5], (double)row.v1, (double)row.v2);
+                   (long long)periods, (double)d[DBG_V1], (double)d[DBG_V2], (double)row.v1, (double)row.v2);
         }
     }
     periods++;

@@ -46,6 +46,14 @@
 #define PWM_DIR2 3
 #define PWM_DRIVE 4
 #define N_DBG 8
+#define DBG_Q_DES1 0
+#define DBG_Q_DES2 1
+#define DBG_Q_MEAS1 2
+#define DBG_Q_MEAS2 3
+#define DBG_V1 4
+#define DBG_V2 5
+#define DBG_FAULT 6
+#define DBG_STATE 7
 /* Driver states (hardware/driver.py): pwm[4] and the sys[SYS_SAFE] configuration register. */
 #define DRIVE_COAST 0
 #define DRIVE_ON 1

@@ -108,14 +108,14 @@ void A_SFX(isr_run)(int64_t *sys, A_STO *ctrl, int32_t n_ctrl, const A_STO *gain
     pwm[PWM_CMP2] = cmp2;
     pwm[PWM_DIR2] = dir2;
     pwm[PWM_DRIVE] = drive;
-    dbg[0] = r[0];
-    dbg[1] = r[1];
-    dbg[2] = qm1;
-    dbg[3] = qm2;
-    dbg[4] = A_TO_F32(v1, Q_VOLT);
-    dbg[5] = A_TO_F32(v2, Q_VOLT);
-    dbg[6] = (float)sys[SYS_FAULT];
-    dbg[7] = (float)sys[SYS_STATE];
+    dbg[DBG_Q_DES1] = r[0];
+    dbg[DBG_Q_DES2] = r[1];
+    dbg[DBG_Q_MEAS1] = qm1;
+    dbg[DBG_Q_MEAS2] = qm2;
+    dbg[DBG_V1] = A_TO_F32(v1, Q_VOLT);
+    dbg[DBG_V2] = A_TO_F32(v2, Q_VOLT);
+    dbg[DBG_FAULT] = (float)sys[SYS_FAULT];
+    dbg[DBG_STATE] = (float)sys[SYS_STATE];
     sys[SYS_K] = k + 1;
 }
 

@@ -142,3 +142,14 @@ json.dump(out, sys.stdout)
 def test_compiled_and_interpreted_isr_bit_identical() -> None:
     res = run_jit_and_interpreted(_SCRIPT, timeout=600)
     assert res[0] == res[1]
+
+
+def test_output_layouts_name_every_entry_once() -> None:
+    """The ISR's output records are described by one layout each; the index constants are the layout's."""
+    assert isr.N_PWM == len(isr.PWM) == 5 and isr.N_DBG == len(isr.DBG) == 8
+    assert [isr.PWM_CMP1, isr.PWM_DIR1, isr.PWM_CMP2, isr.PWM_DIR2, isr.PWM_DRIVE] == list(range(5))
+    assert isr.DBG.index("v2") == isr.DBG_V2 == 5 and isr.DBG.index("fault_flags") == isr.DBG_FAULT
+    with pytest.raises(ValueError, match="has no field 'volts'; fields:"):
+        isr.DBG.index("volts")
+    rows = np.arange(16, dtype=np.float32).reshape(2, 8)
+    assert isr.DBG.columns(rows, "q_meas1", "q_meas2").tolist() == [[2, 3], [10, 11]]
