@@ -387,18 +387,27 @@ def cmd_hil(a: argparse.Namespace) -> int:
     if res.trace is not None and len(res.trace.t):
         summary.update(report.trace_metrics(res.trace, pp).to_dict())
         summary["true_link"] = report.true_link_summary(res.trace, pp)
+    return _report_can_run(a, "hil", f"hil {fw.controller} ({fw.arith})", summary)
+
+
+def _report_can_run(a: argparse.Namespace, command: str, title: str, summary: dict[str, Any]) -> int:
+    """The end of ``hil`` and ``hil-node``: write ``--out``, print JSON or the human summary, exit code."""
+    from tuning import report
+
     summary = report.json_ready(summary)
     if a.out:
-        with report.atomic_dir(a.out, "hil") as tmp:
+        with report.atomic_dir(a.out, command) as tmp:
             report.write_json(tmp / "summary.json", summary)
     if a.json:
         print(json.dumps(summary))
     else:
         transport = summary.get("transport", {})
-        _print_summary(f"hil {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
-                       f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
+        _print_summary(f"{title} over {transport.get('interface')}:{transport.get('channel')}, {a.mode}, "
+                       f"{a.seconds} s", summary)
+        if command == "hil-node" and "true_link" in summary:  # hil's true-link figures are in its JSON
+            _print_summary("  true links (plant side):", summary["true_link"])
         _print_can_summary(summary)
-    return _stopped_early("hil", summary)
+    return _stopped_early(command, summary)
 
 
 def _print_can_summary(s: dict[str, Any]) -> None:
@@ -484,20 +493,7 @@ def cmd_hil_node(a: argparse.Namespace) -> int:
             summary.update(report.trace_metrics(trace, pp).to_dict())
         else:  # what only the plant sees: the true links against the desired motion
             summary["true_link"] = report.true_link_summary(trace, pp)
-    summary = report.json_ready(summary)
-    if a.out:
-        with report.atomic_dir(a.out, "hil-node") as tmp:
-            report.write_json(tmp / "summary.json", summary)
-    if a.json:
-        print(json.dumps(summary))
-    else:
-        transport = summary.get("transport", {})
-        _print_summary(f"hil-node {a.role}: {fw.controller} ({fw.arith}) over {transport.get('interface')}:"
-                       f"{transport.get('channel')}, {a.mode}, {a.seconds} s", summary)
-        if "true_link" in summary:
-            _print_summary("  true links (plant side):", summary["true_link"])
-        _print_can_summary(summary)
-    return _stopped_early("hil-node", summary)
+    return _report_can_run(a, "hil-node", f"hil-node {a.role}: {fw.controller} ({fw.arith})", summary)
 
 
 def cmd_bus_load(a: argparse.Namespace) -> int:

@@ -99,6 +99,16 @@ def _budget(given: int | None, n: int, floor: dict | None) -> int | None:
     return max(1, n // 1000, math.ceil(2.0 * floor["overrun_fraction"] * n))
 
 
+def _pacer(paced: bool, n: int, dt: float, overrun_budget: int | None, rt_priority: int | None,
+           overrun_policy: str, host_floor_s: float) -> tuple[Lockstep, dict | None]:
+    """The run's pacer and host floor: real time (floor measured first, budget from it), else lockstep."""
+    if not paced:
+        return Lockstep(), None
+    floor = _host_floor(host_floor_s, dt, rt_priority, overrun_policy)
+    return Realtime(n, dt, _budget(overrun_budget, n, floor), rt_priority=rt_priority,
+                    overrun_policy=overrun_policy), floor
+
+
 def _ratio(loop: float, floor: float) -> float | None:
     return loop / floor if floor > 0 else None
 
@@ -272,9 +282,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                         cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors,
                         safe_state=fw.safe_state)
         clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
-        floor = _host_floor(host_floor_s, dt, rt_priority, overrun_policy) if mode == "realtime" else None
-        pacer = (Realtime(n, dt, _budget(overrun_budget, n, floor), rt_priority=rt_priority,
-                          overrun_policy=overrun_policy) if mode == "realtime" else Lockstep())
+        pacer, floor = _pacer(mode == "realtime", n, dt, overrun_budget, rt_priority, overrun_policy,
+                              host_floor_s)
         ticks, stopped = 0, "completed"
         pacer.start()
         try:
@@ -387,10 +396,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
         outer = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
         if writer is not None:
             bus = outer = _LoggingBus(bus, writer, now)
-        paced = mode == "realtime" and role == "plant"
-        floor = _host_floor(host_floor_s, dt, rt_priority, overrun_policy) if paced else None
-        pacer = (Realtime(n, dt, _budget(overrun_budget, n, floor), rt_priority=rt_priority,
-                          overrun_policy=overrun_policy) if paced else Lockstep())
+        pacer, floor = _pacer(mode == "realtime" and role == "plant", n, dt, overrun_budget, rt_priority,
+                              overrun_policy, host_floor_s)
         stopped, ticks, lost = "completed", 0, None
         if role == "plant":
             sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
