@@ -17,7 +17,6 @@ folded in.
 from __future__ import annotations
 
 import contextlib
-import difflib
 import errno
 import importlib.metadata
 import logging
@@ -26,6 +25,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import can
+
+from hil.names import did_you_mean
 
 __all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES", "VCAN",
            "VIRTUAL_CHANNEL", "check_cross_process", "install_hint", "link_up", "open_bus", "resolve"]
@@ -98,11 +99,6 @@ def _default_channel(interface: str) -> str | None:
     return {"socketcan": VCAN, "virtual": VIRTUAL_CHANNEL}.get(interface)
 
 
-def _nearest(name: str, valid: list[str]) -> str:
-    close = difflib.get_close_matches(name, valid, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, str]:
     """The concrete ``(interface, channel)`` for a CLI choice.
 
@@ -128,7 +124,7 @@ def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, s
     valid = sorted(can.interfaces.VALID_INTERFACES)
     if interface not in can.interfaces.VALID_INTERFACES:
         raise BusError(f"interface = {interface!r} is not a python-can interface"
-                       f"{_nearest(interface, ['auto', *valid])}; allowed are 'auto' or one of {valid}")
+                       f"{did_you_mean(interface, ['auto', *valid])}; allowed are 'auto' or one of {valid}")
     if channel is None:
         channel = _default_channel(interface)
         if channel is None:

@@ -35,12 +35,11 @@ allowed range or values.
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 import os
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +48,7 @@ import can
 import numpy as np
 
 from hil.faults import Window
+from hil.names import did_you_mean
 from hil.protocol import ENCODER_ID, PWM_ID
 
 __all__ = ["KINDS", "KEYS", "NODES", "Event", "Scenario", "burst_frames", "load_scenario", "parse_scenario"]
@@ -102,11 +102,6 @@ def _is_int(x: object) -> bool:
     return isinstance(x, numbers.Integral) and not isinstance(x, bool | np.bool_)
 
 
-def _nearest(word: str, choices: Sequence[str], cutoff: float = 0.0) -> str | None:
-    best = difflib.get_close_matches(word, choices, n=1, cutoff=cutoff)
-    return best[0] if best else None
-
-
 def _seconds(seconds: float) -> float:
     if not (_is_number(seconds) and math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds = {seconds!r}: the run's length must be a finite number > 0 s")
@@ -144,9 +139,8 @@ class Event:
         if not isinstance(self.kind, str):
             raise ValueError(f"kind = {self.kind!r}: must be a string, one of {', '.join(KINDS)}")
         if self.kind not in _KINDS:
-            near = _nearest(self.kind, KINDS, cutoff=0.6)
-            hint = f" (did you mean {near!r}?)" if near else ""
-            raise ValueError(f"kind = {self.kind!r}: unknown{hint}; allowed: {', '.join(KINDS)}")
+            raise ValueError(f"kind = {self.kind!r}: unknown{did_you_mean(self.kind, KINDS)}; allowed: "
+                             f"{', '.join(KINDS)}")
         if not (_is_number(self.at_s) and math.isfinite(self.at_s) and self.at_s >= 0):
             raise ValueError(f"at_s = {self.at_s!r}: must be a finite number >= 0 s")
         object.__setattr__(self, "at_s", float(self.at_s))
@@ -325,7 +319,7 @@ def _event(source: str, i: int, table: object) -> Event:
                          f"{type(table).__name__} {table!r}")
     for key in table:
         if key not in KEYS:
-            raise ValueError(f"{where}: unknown key {key!r} (did you mean {_nearest(key, KEYS)!r}?); "
+            raise ValueError(f"{where}: unknown key {key!r}{did_you_mean(key, KEYS, cutoff=0.0)}; "
                              f"allowed: {', '.join(KEYS)}")
     for key in REQUIRED:
         if key not in table:

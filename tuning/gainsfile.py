@@ -38,7 +38,6 @@ The file says which firmware it is for, and :func:`load_firmware_gains` holds it
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import tomllib
@@ -50,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import tomli_w
 
+from hil.names import did_you_mean
 from safeio import atomic_write
 from tuning.optimizer import Bounds
 
@@ -94,12 +94,6 @@ def _check_text(path: Path | str, field: str, value: Any) -> str:
     if not isinstance(value, str) or not value:
         raise ValueError(f"{path}: {field!r} must be a non-empty string, got {value!r}")
     return value
-
-
-def _nearest(name: str, valid: Sequence[str]) -> str:
-    """`` (did you mean 'x'?)`` for the valid name closest to ``name``, ``""`` when none is close."""
-    close = difflib.get_close_matches(name, list(valid), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _check_key(path: Path | str, kind: str, name: str) -> None:
@@ -214,7 +208,7 @@ def _read_options(path: Path, doc: Mapping[str, Any], controller: str,
             continue
         if name not in known:
             raise ValueError(f"{path}: unknown option {name!r} = {value!r} for controller {controller!r}"
-                             f"{_nearest(name, list(known))}; allowed: {list(known)}")
+                             f"{did_you_mean(name, list(known))}; allowed: {list(known)}")
         try:
             out[name] = known[name].check(value)
         except ValueError as exc:
@@ -238,7 +232,7 @@ def _header(path: Path, doc: Mapping[str, Any], controller: str | None, arith: s
         if key in TOP_LEVEL:
             continue
         what = f"table [{key}]" if isinstance(value, dict) else f"top-level key {key!r} = {value!r}"
-        hint = _nearest(key, TOP_LEVEL)
+        hint = did_you_mean(key, TOP_LEVEL)
         if not hint and isinstance(value, int | float):
             hint = " (a gain or an option? they go under [gains] or [options])"
         raise ValueError(f"{path}: unknown {what}{hint}; allowed at the top: controller = \"...\", "
@@ -334,7 +328,7 @@ def _read(path: Path, doc: Mapping[str, Any], expected_names: Sequence[str] | No
         if unknown:  # before the missing ones: a typo'd name is both, and the typo is what to fix
             name = unknown[0]
             raise ValueError(f"{path}: unknown gain {name!r} = {gains[name]!r} for controller "
-                             f"{file_controller!r}{_nearest(name, expected)}; allowed: {expected}")
+                             f"{file_controller!r}{did_you_mean(name, expected)}; allowed: {expected}")
         missing = [n for n in expected if n not in gains]
         if missing:
             raise ValueError(
@@ -360,7 +354,7 @@ def _read(path: Path, doc: Mapping[str, Any], expected_names: Sequence[str] | No
 def _known(path: Path, field: str, value: str, valid: Sequence[str]) -> str:
     """``value`` if it is one of ``valid``, else a ValueError naming the file, the field and the nearest."""
     if value not in valid:
-        raise ValueError(f"{path}: {field} = {value!r} is not known{_nearest(value, valid)}; "
+        raise ValueError(f"{path}: {field} = {value!r} is not known{did_you_mean(value, valid)}; "
                          f"allowed: {list(valid)}")
     return value
 
