@@ -104,15 +104,31 @@ def _closure_digest(fn, h, seen: set[int]) -> None:
 
 
 def _make_closure_cache():
-    from numba.core.caching import FunctionCache
+    import hashlib
+
+    from numba.core.caching import FunctionCache, IndexDataCacheFile
 
     class ClosureCache(FunctionCache):
-        def _index_key(self, sig, codegen):
-            import hashlib
+        """One index and data-file set per closure variant (its digest in the file names).
 
+        Numba names a cache entry's data file by its position in the function's index; every variant of a
+        factory-built kernel (one per controller x arithmetic) shares that index, so two processes adding
+        entries at once could each write ``<name>.<n>.nbc`` for different variants, and one would later load
+        the other's machine code (seen as wrong traces and heap corruption when test runs overlapped).
+        Apart, a variant's entries are only ever its own.
+        """
+
+        def __init__(self, py_func):
+            super().__init__(py_func)
             h = hashlib.sha256()
-            _closure_digest(self._py_func, h, set())
-            return (sig, codegen.magic_tuple(), ("closure", h.hexdigest()))
+            _closure_digest(py_func, h, set())
+            self._digest = h.hexdigest()
+            self._cache_file = IndexDataCacheFile(
+                cache_path=self._cache_path, filename_base=f"{self._impl.filename_base}-{self._digest[:16]}",
+                source_stamp=self._impl.locator.get_source_stamp())
+
+        def _index_key(self, sig, codegen):
+            return (sig, codegen.magic_tuple(), ("closure", self._digest))
 
     return ClosureCache
 
