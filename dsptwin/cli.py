@@ -20,7 +20,6 @@ import numpy as np
 from dsptwin import __version__
 from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES
 
-CONTROLLERS = ("pid", "flic", "smc")
 COST_NAMES = ("mrse", "mae", "mrse+mae")  # hil.loop.COST_KINDS, without importing numba at start-up
 ARITHS = ("fixed", "float")
 
@@ -48,24 +47,50 @@ _perturb = _bounded("perturb", int, 0, 100_000)
 _seconds = _bounded("seconds", float, 0.001, 3600.0, " s (at least one 1 ms period)")
 
 
-def _phi(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"--phi = {text}: must be a finite number of rad/s (0: sign law)")
-    return value
+def _controller_options() -> dict[str, tuple[Any, list[str]]]:
+    """Every option of every registered controller: ``{name: (Option, [controllers that have it])}``."""
+    from firmware.registry import controller_names, get_spec
+
+    table: dict[str, tuple[Any, list[str]]] = {}
+    for c in controller_names():
+        for o in get_spec(c).options:
+            table.setdefault(o.name, (o, []))[1].append(c)
+    return table
+
+
+def _option_number(name: str) -> Any:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} = {text}: not a number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"--{name} = {text}: must be a finite number")
+        return value
+    return parse
 
 
 def _option_flags(p: argparse.ArgumentParser) -> None:
-    """Controller options; each overrides the gains file's ``[options]`` (the firmware checks the range)."""
-    p.add_argument("--phi", type=_phi, default=None,
-                   help="SMC boundary layer on sigma in rad/s, 0 = sign(sigma) of eq. 26 "
-                        "(default: the gains file's, else 0)")
-    p.add_argument("--feedforward", choices=("on", "off"), default=None,
-                   help="PID/FLIC computed-torque feed-forward (default: the gains file's, else on)")
+    """One flag per controller option (from the controllers' specs); each overrides the gains file's
+    ``[options]``, and the firmware checks the value against the controller's allowed range."""
+    for name, (o, owners) in _controller_options().items():
+        flag = "--" + name.replace("_", "-")
+        where = "/".join(owners)
+        if isinstance(o.default, bool):
+            p.add_argument(flag, dest=f"opt_{name}", choices=("on", "off"), default=None,
+                           help=f"{where}: {o.doc} (default: the gains file's, else "
+                                f"{'on' if o.default else 'off'})")
+        else:
+            p.add_argument(flag, dest=f"opt_{name}", metavar=name.upper(), type=_option_number(name),
+                           default=None,
+                           help=f"{where}: {o.doc}, allowed {o.allowed} (default: the gains file's, else "
+                                f"{o.default:g})")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+    from firmware.registry import controller_names
+
+    p.add_argument("--controller", choices=controller_names(), default=None,
                    help="controller (default: the --gains file's, else pid); a file for another one is "
                         "refused")
     p.add_argument("--arith", choices=ARITHS, default=None,
@@ -96,12 +121,12 @@ def _firmware(a: argparse.Namespace, controller: str | None, arith: str | None) 
 
 
 def _option_values(a: argparse.Namespace) -> dict[str, Any]:
-    """The controller options given on the command line (``--phi``, ``--feedforward``)."""
+    """The controller options given on the command line (``--phi``, ``--feedforward``, ``--fc-hz``, ...)."""
     options: dict[str, Any] = {}
-    if getattr(a, "phi", None) is not None:
-        options["phi"] = a.phi
-    if getattr(a, "feedforward", None) is not None:
-        options["feedforward"] = a.feedforward == "on"
+    for name, (o, _) in _controller_options().items():
+        value = getattr(a, f"opt_{name}", None)
+        if value is not None:
+            options[name] = value == "on" if isinstance(o.default, bool) else value
     return options
 
 
@@ -608,7 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "200 and 300 g, and print the results like a paper's tables (rows = payload, columns = "
                     "controller). Example: dsptwin study --out runs/study  (default budget 30 x 100; "
                     "--perturb 20 reruns the evaluation on 20 perturbed plants).")
-    p.add_argument("--controllers", default="pid,flic,smc", help="comma-separated (default pid,flic,smc)")
+    p.add_argument("--controllers", default="pid,flic,smc",
+                   help="comma-separated registered controllers (default: the study's pid,flic,smc)")
     p.add_argument("--arith", choices=("fixed", "float", "both"), default="fixed",
                    help="firmware arithmetic (default fixed: IQ)")
     p.add_argument("--payloads", type=_payload_list, default=(0.0, 0.1, 0.2, 0.3),

@@ -19,18 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from safeio import atomic_write
-
 C_DIR = Path(__file__).resolve().parent / "c"
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-fPIC")
 SANITIZE_FLAGS = ("-fsanitize=undefined", "-fno-sanitize-recover")
 
 _LOADED: dict[tuple[Path, bool], ctypes.CDLL] = {}
-
-
-def write_generated(path: Path, text: str) -> Path:
-    """Write a generated C header (temp file + rename, so a build never sees half of it)."""
-    return atomic_write(path, text)
 
 
 def sources() -> list[Path]:

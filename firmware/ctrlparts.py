@@ -8,8 +8,12 @@
   +-24 V and ``e`` drives it further, and is itself clamped to +-24 V; it starts from 0 after a reset.
 - :func:`make_feedforward`: adds the ISR's computed-torque feed-forward voltage (eq. 6, 7, ``REF_FF``) when
   the joint's 0/1 flag in the gain array is set: the switch is data, read at run time (no build variant).
-- :class:`Option` and :func:`check_options`: the options a controller's ``encode_gains`` takes (the
-  registry, gains files and the CLI validate against these tables).
+- The spec entries these parts need, to build a controller's :class:`firmware.spec.ControllerSpec` from:
+  :data:`FILTER_STATE` (the error filter's state), :data:`FILTER_ENCODED` (its coefficients),
+  :data:`FEEDFORWARD_ENCODED` (the switch's flag), :data:`FC_HZ` (the filter's corner frequency option) and
+  :data:`FEEDFORWARD` (the switch option).
+- :func:`filter_coefficients` of the error filter and :func:`pid_like_tf`, the discrete transfer function of
+  a PID built from these parts (the linearisation of every controller that reduces to one near zero error).
 
 The factories bind the controller's state and gain indices (per joint, relative to the joint's block) as
 compile-time constants, so each controller keeps its own layout. C twin: ``firmware/c/ctrl_parts_impl.h``.
@@ -17,103 +21,78 @@ compile-time constants, so each controller keeps its own layout. C twin: ``firmw
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
 from firmware import qformats as Q
 from firmware.arith import Arith
 from firmware.isr import REF_FF1
 from firmware.kernel import closure_kernel
+from firmware.spec import DT_S, Encoded, Option, StateVar
 
 SH_I = Q.Q_ERR + Q.Q_COEF - Q.Q_VOLT  # e * ki dt -> V
 SH_FA = Q.Q_COEF  # d * a -> d
 SH_FB = Q.Q_ERR + Q.Q_GAIN - Q.Q_RATE  # delta e * b -> rate
 
 
-@dataclass(frozen=True)
-class Option:
-    """One option of a controller, i.e. one keyword argument of its ``encode_gains``.
+DEFAULT_FC_HZ = 50.0
 
-    Attributes
-    ----------
-    name : str
-        Keyword (also the key in a gains file's ``[options]`` table).
-    default : bool or float
-        Value when not given; its type is the option's type (bool: ``True``/``False`` only).
-    doc : str
-        Meaning and unit, one line (the exported C header comments each option with it).
-    allowed : str
-        The allowed values as the error message states them, e.g. ``"(0, 500.0]"``.
-    accepts : callable, optional
-        ``accepts(x) -> bool`` for a finite float ``x`` (number options only).
-    """
+#: Corner frequency of the derivative filter, an option of every controller that filters de/dt.
+FC_HZ = Option("fc_hz", DEFAULT_FC_HZ, "corner frequency of the derivative filter [Hz]", f"(0, {0.5 / DT_S}]",
+               lambda x: 0.0 < x <= 0.5 / DT_S)
 
-    name: str
-    default: bool | float
-    doc: str
-    allowed: str = "true or false"
-    accepts: Callable[[float], bool] | None = None
-
-    def check(self, value: Any) -> bool | float:
-        """``value`` as the option's type (``bool`` or ``float``) once it is allowed.
-
-        Raises
-        ------
-        ValueError
-            Naming the option, the value and the allowed values.
-        """
-        is_bool = isinstance(value, bool | np.bool_)
-        if isinstance(self.default, bool):
-            if not is_bool:
-                raise ValueError(f"{self.name} = {value!r} is not a bool (allowed: {self.allowed})")
-            return bool(value)
-        if is_bool or not isinstance(value, int | float | np.integer | np.floating):
-            raise ValueError(f"{self.name} = {value!r} is not a number (allowed range {self.allowed})")
-        v = float(value)
-        if not (math.isfinite(v) and (self.accepts is None or self.accepts(v))):
-            raise ValueError(f"{self.name} = {v} is outside the allowed range {self.allowed}")
-        return v
-
+#: ``ki dt`` below one LSB of its Q24 coefficient encodes to 0 in the fixed-point firmware: no integrator.
+INTEGRATOR_LSB = 2.0**-Q.Q_COEF
 
 #: The feed-forward switch of PID and FLIC (one flag per joint in the encoded gains, both set alike).
 FEEDFORWARD = Option("feedforward", True, "add the computed-torque feed-forward voltage (eq. 6, 7)")
 
 
-def check_options(options: Mapping[str, Any], table: Sequence[Option], controller: str) -> dict[str, Any]:
-    """Every option of ``table``, in its order: the given ones validated, the others at their defaults.
+#: The error filter's state per joint (:func:`make_error_filter`), in this order.
+FILTER_STATE = (
+    StateVar("EPREV", Q.Q_ERR, "previous joint error [rad]"),
+    StateVar("D", Q.Q_RATE, "filtered de/dt [rad/s]"),
+    StateVar("PRIMED", 0, "0 after a reset, 1 once the first call has set EPREV"),
+)
 
-    Raises
-    ------
-    ValueError
-        For an option the controller does not have (naming it and the allowed ones) or a bad value.
+
+def filter_coefficients(fc_hz: float, dt: float = DT_S) -> tuple[float, float]:
+    """Backward-Euler coefficients ``(a, b)`` of the derivative filter; ``0 < fc_hz <= 1 / (2 dt)``.
+
+    ``a = tau / (tau + dt)``, ``b = (1 - a) / dt``, ``tau = 1 / (2 pi fc)``.
     """
-    known = {o.name: o for o in table}
-    for name in options:
-        if name not in known:
-            raise ValueError(f"unknown option {name!r} for controller {controller!r}; "
-                             f"allowed: {list(known)}")
-    return {o.name: o.check(options[o.name]) if o.name in options else o.default for o in table}
+    if not 0.0 < fc_hz <= 0.5 / dt:
+        raise ValueError(f"fc_hz = {fc_hz} is outside the allowed range (0, {0.5 / dt}]")
+    tau = 1.0 / (2.0 * np.pi * fc_hz)
+    a = tau / (tau + dt)
+    return a, (1.0 - a) / dt
 
 
-def check_gains(values_si: np.ndarray, names: tuple[str, ...], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """``values_si`` as float64 after checking its shape and each gain against ``[lo, hi]`` (encode_gains).
+#: The error filter's coefficients per joint (:func:`make_error_filter`), from the option ``fc_hz``.
+FILTER_ENCODED = (
+    Encoded("filter_a", "FA", Q.Q_COEF, lambda c: filter_coefficients(c.options["fc_hz"], c.dt)[0],
+            "derivative filter pole a"),
+    Encoded("filter_b", "FB", Q.Q_GAIN, lambda c: filter_coefficients(c.options["fc_hz"], c.dt)[1],
+            "derivative filter gain b [1/s]"),
+)
 
-    Raises
-    ------
-    ValueError
-        Naming the gain, its value and the allowed range, for a wrong length, NaN or out-of-range value.
+#: The feed-forward switch's 0/1 flag per joint (:func:`make_feedforward`), from the option ``feedforward``.
+FEEDFORWARD_ENCODED = Encoded("feedforward", "FF", 0, lambda c: float(c.options["feedforward"]),
+                              "feed-forward flag 0/1 (the option feedforward), read at run time")
+
+
+def pid_like_tf(kp: float, ki: float, kd: float, fc_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``kp + ki dt / (z - 1) + kd b (z - 1) / (z - a)``: the discrete PID built from these parts.
+
+    Proportional on e_k, integral I_{k-1} (forward Euler, so the integrator acts one period later), and the
+    derivative through the backward-Euler low pass of :func:`filter_coefficients`. Coefficients in z,
+    highest power first.
     """
-    v = np.asarray(values_si, dtype=np.float64)
-    if v.shape != (len(names),):
-        raise ValueError(f"gains must have shape ({len(names)},) for {names}, got {v.shape}")
-    for name, x, x_lo, x_hi in zip(names, v, lo, hi, strict=True):
-        if not x_lo <= x <= x_hi:
-            raise ValueError(f"gain {name} = {x} is outside the allowed range [{x_lo}, {x_hi}]")
-    return v
+    a, b = filter_coefficients(fc_hz, dt)
+    zm1, zma = np.array([1.0, -1.0]), np.array([1.0, -a])
+    if ki * dt < INTEGRATOR_LSB:  # no integrator: its pole at z = 1 would be a cancelled, never-excited mode
+        return np.polyadd(kp * zma, kd * b * zm1), zma
+    num = kp * np.polymul(zm1, zma) + np.concatenate([[0.0], ki * dt * zma]) + kd * b * np.polymul(zm1, zm1)
+    return num, np.polymul(zm1, zma)
 
 
 def make_error_filter(A: Arith, x_eprev: int, x_d: int, x_primed: int, g_fa: int, g_fb: int):

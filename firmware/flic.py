@@ -58,12 +58,12 @@ State per joint (``cs[j * NPJ + ...]``): ``X_I`` (V, Q20), ``X_EPREV`` (rad, Q24
 ``X_PRIMED`` (0/1). Gains per joint (``gains[j * NGJ + ...]``): ``G_FKP`` (1/rad, Q16), ``G_FKD`` (1, Q16),
 ``G_FKIDT`` (V/rad per tick, Q24), ``G_FA`` (Q24), ``G_FB`` (1/s, Q16), ``G_FF`` (feed-forward flag 0/1, Q0).
 Options of :func:`encode_gains`: :data:`OPTIONS`.
+All of it is declared once, in :data:`SPEC` (:mod:`firmware.spec`).
 """
 
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
 import numpy as np
 
@@ -71,40 +71,41 @@ from firmware import iqmath
 from firmware import qformats as Q
 from firmware.arith import Arith
 from firmware.ctrlparts import (
+    FC_HZ,
     FEEDFORWARD,
-    check_gains,
+    FEEDFORWARD_ENCODED,
+    FILTER_ENCODED,
+    FILTER_STATE,
     make_clamped_integrator,
     make_error_filter,
     make_feedforward,
+    pid_like_tf,
 )
 from firmware.f32math import expf
 from firmware.isr import REF_Q1
 from firmware.kernel import closure_kernel, kernel
-from firmware.pid import DEFAULT_FC_HZ, DT_S, FC_HZ, Q_FLAG, filter_coefficients
+from firmware.spec import ControllerSpec, Encoded, Gain, StateVar
 
-X_I, X_EPREV, X_D, X_PRIMED = range(4)
-NPJ = 4
-N_STATE = 2 * NPJ
-G_FKP, G_FKD, G_FKIDT, G_FA, G_FB, G_FF = range(6)
-NGJ = 6
-N_GAINS = 2 * NGJ
-
-GAIN_NAMES = ("fkp1", "fkd1", "fki1", "fkp2", "fkd2", "fki2")
-DEFAULT_GAINS = np.array([10.0, 1.0, 300.0, 10.0, 1.0, 300.0])
-GAIN_LO = np.zeros(6)
+GAINS = (
+    Gain("fkp", "1/rad", (10.0, 10.0), 0.0, 200.0, "error scaling into the normalised universe [-1, 1]"),
+    Gain("fkd", "1", (1.0, 1.0), 0.0, 20.0, "error-rate scaling into the de universe [-10, 10] rad/s"),
+    Gain("fki", "V/(rad s)", (300.0, 300.0), 0.0, 20000.0, "integral gain"),
+)
 # The surface's slopes at the origin are ~20 V per unit of x and ~2 V per rad/s of y, so fkp, fkd act like
 # PID gains kp = 20 fkp, kd = 2 fkd: past fkp ~ 160-290 (depending on fkd) the linearised loop is unstable (a
 # limit cycle about zero error, tuning/screening.py); the bounds keep the search where the screen passes most.
-GAIN_HI = np.array([200.0, 20.0, 20000.0, 200.0, 20.0, 20000.0])
-
-#: Options of :func:`encode_gains` (keyword, default, allowed values).
-OPTIONS = (FC_HZ, FEEDFORWARD)
-
-GAIN_Q = (Q.Q_GAIN, Q.Q_GAIN, Q.Q_COEF, Q.Q_COEF, Q.Q_GAIN, Q_FLAG)
-#: ``(name, Q)`` of each entry of the encoded gain array (the C header exporter writes these).
-_ENC_NAMES = ("fkp", "fkd", "fki_dt", "filter_a", "filter_b", "feedforward")
-ENCODED_LAYOUT = tuple((f"{name}{j + 1}", q) for j in range(2)
-                       for name, q in zip(_ENC_NAMES, GAIN_Q, strict=True))
+STATE = (StateVar("I", Q.Q_VOLT, "integrator [V]"), *FILTER_STATE)
+ENCODED = (
+    Encoded("fkp", "FKP", Q.Q_GAIN, lambda c: c.gains["fkp"], "fK_p [1/rad]"),
+    Encoded("fkd", "FKD", Q.Q_GAIN, lambda c: c.gains["fkd"], "fK_d [1]"),
+    Encoded("fki_dt", "FKIDT", Q.Q_COEF, lambda c: c.gains["fki"] * c.dt, "fK_i dt [V/rad per tick]"),
+    *FILTER_ENCODED,
+    FEEDFORWARD_ENCODED,
+)
+X_I, X_EPREV, X_D, X_PRIMED = range(len(STATE))
+G_FKP, G_FKD, G_FKIDT, G_FA, G_FB, G_FF = range(len(ENCODED))
+NPJ = len(STATE)
+NGJ = len(ENCODED)
 
 Q_X = 24  # normalised error x in [-1, 1]
 SH_X = Q.Q_ERR + Q.Q_GAIN - Q_X
@@ -300,38 +301,6 @@ def _surface_kernel(A: Arith):
 
 
 # ------------------------------------------------------------------------------------------ controller
-def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ,
-                 feedforward: bool = True) -> np.ndarray:
-    """Gain array of ``A.dtype`` from ``(fkp1, fkd1, fki1, fkp2, fkd2, fki2)`` in SI units.
-
-    Parameters
-    ----------
-    values_si : array of 6 float
-        ``fK_p`` [1/rad] (error -> normalised universe), ``fK_d`` [1] (error rate -> de universe in rad/s),
-        ``fK_i`` [V/(rad s)] per joint.
-    A : Arith
-        Target arithmetic.
-    fc_hz : float
-        Corner frequency of the derivative filter (as the PID).
-    feedforward : bool
-        Add the computed-torque feed-forward voltage (the flag ``G_FF`` of both joints).
-
-    Raises
-    ------
-    ValueError
-        Naming the gain (or option), its value and the allowed range, for a wrong length, NaN or
-        out-of-range value.
-    """
-    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
-    a, b = filter_coefficients(FC_HZ.check(fc_hz))
-    ff = float(FEEDFORWARD.check(feedforward))
-    si = []
-    for j in range(2):
-        fkp, fkd, fki = v[3 * j: 3 * j + 3]
-        si += [fkp, fkd, fki * DT_S, a, b, ff]
-    return A.encode(si, GAIN_Q * 2)
-
-
 def make_flic_step(A: Arith):
     """FLIC step in arithmetic ``A`` (step signature of :mod:`firmware.isr`)."""
     load, store = A.load, A.store
@@ -346,9 +315,10 @@ def make_flic_step(A: Arith):
     xmin = A.const(-E_RANGE, Q_X)
     ymax = A.const(DE_RANGE, Q.Q_RATE)
     ymin = A.const(-DE_RANGE, Q.Q_RATE)
+    n_joints = SPEC.n_joints
 
     def step(cs, gains, ref, qm, out):
-        for j in range(2):
+        for j in range(n_joints):
             xo = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
@@ -363,6 +333,31 @@ def make_flic_step(A: Arith):
     return step
 
 
+@functools.cache
+def flc_slopes() -> tuple[float, float]:
+    """Slopes (V per unit input) of the float32 fuzzy surface at the origin, by central differences."""
+    h, zero = np.float32(1e-3), np.float32(0.0)
+    sx = (float(flc_f32(h, zero)) - float(flc_f32(-h, zero))) / (2 * float(h))
+    sy = (float(flc_f32(zero, h)) - float(flc_f32(zero, -h))) / (2 * float(h))
+    return sx, sy
+
+
+def _linearise(g, options, joint, dt):
+    """Linearised at zero error, ``FLC(fkp e, fkd de) ~ sx fkp e + sy fkd de`` (:func:`flc_slopes`); its
+    integral and derivative filter are the PID's, so the linear law is a PID with ``kp = sx fkp,
+    kd = sy fkd, ki = fki``."""
+    sx, sy = flc_slopes()
+    return pid_like_tf(sx * g["fkp"], g["fki"], sy * g["fkd"], options["fc_hz"], dt)
+
+
+SPEC = ControllerSpec(
+    name="flic", summary="fuzzy logic (Mamdani, centroid) plus integral + computed-torque feed-forward",
+    gains=GAINS, encoded=ENCODED, state=STATE, options=(FC_HZ, FEEDFORWARD), make_step=make_flic_step,
+    linearise=_linearise, c_constants=(("Q_X", Q_X),), own_c_source=True)
+#: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
+encode_gains = SPEC.encode_gains
+
+
 # ------------------------------------------------------------------------------------ C table header
 def _hexf(x: np.float32) -> str:
     """Exact C99 hex-float literal of a float32, e.g. ``0x1.638e38p+2f``."""
@@ -374,7 +369,7 @@ def table_header() -> str:
     """Text of ``firmware/c/flic_table.h``: the float32 constants and the IQ surface table, generated."""
     t = surface_table()
     lines = [
-        "/* GENERATED by firmware.flic.write_table_header(): do not edit. float32 constants of the FLIC",
+        "/* GENERATED by `python -m firmware.generated`: do not edit. float32 constants of the FLIC",
         " * inference (hex literals, bit-exact with firmware/flic.py) and the IQ surface table (Q20 V). */",
         "#ifndef DSPTWIN_FLIC_TABLE_H", "#define DSPTWIN_FLIC_TABLE_H", "", "#include <stdint.h>", "",
         f"#define FLIC_N_U {N_U}", f"#define FLIC_HALF_U {HALF_U}", f"#define FLIC_N_T {N_T}",
@@ -401,11 +396,3 @@ def table_header() -> str:
     lines += ["    " + ", ".join(str(int(v)) for v in t[i:i + 8]) + "," for i in range(0, t.size, 8)]
     lines += ["};", "", "#endif", ""]
     return "\n".join(lines)
-
-
-def write_table_header(path: Path | None = None) -> Path:
-    """Write :func:`table_header` to ``path`` (default ``firmware/c/flic_table.h``), temp file + rename."""
-    path = Path(path) if path is not None else Path(__file__).resolve().parent / "c" / "flic_table.h"
-    from firmware.cbuild import write_generated
-
-    return write_generated(path, table_header())

@@ -29,101 +29,59 @@ Per joint, one call = one period ``dt`` (1 ms)::
 State per joint (``ctrl_state[j * NPJ + ...]``, dtype of the arithmetic): ``X_I`` (V, Q20), ``X_EPREV``
 (rad, Q24), ``X_D`` (rad/s, Q20), ``X_PRIMED`` (0/1). Gains per joint (``gains[j * NGJ + ...]``): ``G_KP``
 (V/rad, Q16), ``G_KIDT`` (V/rad per tick, Q24), ``G_KD`` (V s/rad, Q16), ``G_FA`` (Q24), ``G_FB`` (1/s, Q16),
-``G_FF`` (feed-forward flag 0/1, Q0). Options of :func:`encode_gains`: :data:`OPTIONS`.
+``G_FF`` (feed-forward flag 0/1, Q0). Options of :func:`encode_gains`: :data:`OPTIONS`. All of it is
+declared once, in :data:`SPEC` (:mod:`firmware.spec`); the C layout header ``firmware/c/pid_layout.h`` is
+generated from it.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from firmware import qformats as Q
 from firmware.arith import Arith
+from firmware.ctrlparts import DEFAULT_FC_HZ as DEFAULT_FC_HZ  # re-exported: tests and peers use them
+from firmware.ctrlparts import FC_HZ as FC_HZ
 from firmware.ctrlparts import (
     FEEDFORWARD,
-    Option,
-    check_gains,
+    FEEDFORWARD_ENCODED,
+    FILTER_ENCODED,
+    FILTER_STATE,
     make_clamped_integrator,
     make_error_filter,
     make_feedforward,
+    pid_like_tf,
 )
-from firmware.ctrlparts import SH_FA as SH_FA  # the shared shifts are re-exported: tests and peers use them
+from firmware.ctrlparts import SH_FA as SH_FA
 from firmware.ctrlparts import SH_FB as SH_FB
 from firmware.ctrlparts import SH_I as SH_I
+from firmware.ctrlparts import filter_coefficients as filter_coefficients
 from firmware.isr import REF_Q1
+from firmware.spec import DT_S as DT_S
+from firmware.spec import ControllerSpec, Encoded, Gain, StateVar
 
-X_I, X_EPREV, X_D, X_PRIMED = range(4)
-NPJ = 4
-N_STATE = 2 * NPJ
-G_KP, G_KIDT, G_KD, G_FA, G_FB, G_FF = range(6)
-NGJ = 6
-N_GAINS = 2 * NGJ
-
-GAIN_NAMES = ("kp1", "ki1", "kd1", "kp2", "ki2", "kd2")
 # Starting gains for the lab arm with joint 1's encoder on the link (0.025 deg per count): stiff enough to
 # hold the gear in its backlash band against gravity, with kd limited by the count steps the derivative
 # filter passes (with kd1 = 8 V s/rad one count step gives a 0.8 V kick through the 50 Hz filter).
 # Hand-tuned on the default plant; `dsptwin tune` starts from them.
-DEFAULT_GAINS = np.array([300.0, 3000.0, 8.0, 400.0, 3000.0, 12.0])
-GAIN_LO = np.zeros(6)
-GAIN_HI = np.array([2000.0, 20000.0, 50.0, 2000.0, 20000.0, 50.0])
-DEFAULT_FC_HZ = 50.0
-DT_S = 1e-3
-
-#: Corner frequency of the derivative filter, an option of every controller that filters de/dt.
-FC_HZ = Option("fc_hz", DEFAULT_FC_HZ, "corner frequency of the derivative filter [Hz]", f"(0, {0.5 / DT_S}]",
-               lambda x: 0.0 < x <= 0.5 / DT_S)
-#: Options of :func:`encode_gains` (keyword, default, allowed values).
-OPTIONS = (FC_HZ, FEEDFORWARD)
-
-Q_FLAG = 0  # 0/1 switches in the gain array
-GAIN_Q = (Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN, Q.Q_COEF, Q.Q_GAIN, Q_FLAG)
-_ENC_NAMES = ("kp", "ki_dt", "kd", "filter_a", "filter_b", "feedforward")
-#: ``(name, Q)`` of each entry of the encoded gain array (the C header exporter writes these).
-ENCODED_LAYOUT = tuple((f"{name}{j + 1}", q) for j in range(2)
-                       for name, q in zip(_ENC_NAMES, GAIN_Q, strict=True))
+GAINS = (
+    Gain("kp", "V/rad", (300.0, 400.0), 0.0, 2000.0, "proportional gain on the joint error"),
+    Gain("ki", "V/(rad s)", (3000.0, 3000.0), 0.0, 20000.0, "integral gain"),
+    Gain("kd", "V s/rad", (8.0, 12.0), 0.0, 50.0, "derivative gain (filtered de/dt)"),
+)
+STATE = (StateVar("I", Q.Q_VOLT, "integrator [V]"), *FILTER_STATE)
+ENCODED = (
+    Encoded("kp", "KP", Q.Q_GAIN, lambda c: c.gains["kp"], "kp [V/rad]"),
+    Encoded("ki_dt", "KIDT", Q.Q_COEF, lambda c: c.gains["ki"] * c.dt, "ki dt [V/rad per tick]"),
+    Encoded("kd", "KD", Q.Q_GAIN, lambda c: c.gains["kd"], "kd [V s/rad]"),
+    *FILTER_ENCODED,
+    FEEDFORWARD_ENCODED,
+)
+X_I, X_EPREV, X_D, X_PRIMED = range(len(STATE))
+G_KP, G_KIDT, G_KD, G_FA, G_FB, G_FF = range(len(ENCODED))
+NPJ = len(STATE)
+NGJ = len(ENCODED)
 
 SH_P = Q.Q_ERR + Q.Q_GAIN - Q.Q_VOLT  # e * kp -> V
 SH_D = Q.Q_RATE + Q.Q_GAIN - Q.Q_VOLT  # d * kd -> V
-
-
-def filter_coefficients(fc_hz: float, dt: float = DT_S) -> tuple[float, float]:
-    """Backward-Euler coefficients ``(a, b)`` of the derivative filter; ``0 < fc_hz <= 1 / (2 dt)``."""
-    if not 0.0 < fc_hz <= 0.5 / dt:
-        raise ValueError(f"fc_hz = {fc_hz} is outside the allowed range (0, {0.5 / dt}]")
-    tau = 1.0 / (2.0 * np.pi * fc_hz)
-    a = tau / (tau + dt)
-    return a, (1.0 - a) / dt
-
-
-def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ,
-                 feedforward: bool = True) -> np.ndarray:
-    """Gain array of ``A.dtype`` from ``(kp1, ki1, kd1, kp2, ki2, kd2)`` in SI units.
-
-    Parameters
-    ----------
-    values_si : array of 6 float
-        ``kp`` [V/rad], ``ki`` [V/(rad s)], ``kd`` [V s/rad] per joint.
-    A : Arith
-        Target arithmetic.
-    fc_hz : float
-        Corner frequency of the derivative filter, in (0, 500] Hz.
-    feedforward : bool
-        Add the computed-torque feed-forward voltage (the flag ``G_FF`` of both joints).
-
-    Raises
-    ------
-    ValueError
-        Naming the gain (or option), its value and the allowed range, for a wrong length, NaN or
-        out-of-range value.
-    """
-    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
-    a, b = filter_coefficients(FC_HZ.check(fc_hz))
-    ff = float(FEEDFORWARD.check(feedforward))
-    si = []
-    for j in range(2):
-        kp, ki, kd = v[3 * j: 3 * j + 3]
-        si += [kp, ki * DT_S, kd, a, b, ff]
-    return A.encode(si, GAIN_Q * 2)
 
 
 def make_pid_step(A: Arith):
@@ -135,9 +93,10 @@ def make_pid_step(A: Arith):
     add_ff = make_feedforward(A, G_FF)
     vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
     vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
+    n_joints = SPEC.n_joints
 
     def step(cs, gains, ref, qm, out):
-        for j in range(2):
+        for j in range(n_joints):
             x = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
@@ -150,3 +109,16 @@ def make_pid_step(A: Arith):
             store(out, j, sat(u, vmin, vmax))
 
     return step
+
+
+def _linearise(g, options, joint, dt):
+    """Linear below saturation: exactly the discrete PID of :func:`firmware.ctrlparts.pid_like_tf`."""
+    return pid_like_tf(g["kp"], g["ki"], g["kd"], options["fc_hz"], dt)
+
+
+SPEC = ControllerSpec(
+    name="pid", summary="PID on the joint error (eq. 5) + computed-torque feed-forward (eq. 6, 7)",
+    gains=GAINS, encoded=ENCODED, state=STATE, options=(FC_HZ, FEEDFORWARD), make_step=make_pid_step,
+    linearise=_linearise)
+#: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
+encode_gains = SPEC.encode_gains

@@ -1,11 +1,16 @@
-"""Controller registry and :func:`make_firmware`: names -> controller factories -> compiled firmware.
+"""Controller registry and :func:`make_firmware`: names -> controller specs -> compiled firmware.
 
-Adding a controller (FLIC / SMC helper): write ``make_<name>_step(A)`` with the step signature of
-:mod:`firmware.isr`, an ``encode_gains(values_si, A, **options) -> np.ndarray`` that raises ValueError
-naming the gain, its value and the allowed range, an ``OPTIONS`` table of
-:class:`firmware.ctrlparts.Option` (one per keyword of ``encode_gains``), an ``ENCODED_LAYOUT``, and add a
-:class:`ControllerSpec` in :func:`_controllers` below (see the marked place). Import inside
-:func:`_controllers` to keep import of this module cheap.
+A controller is one :class:`firmware.spec.ControllerSpec` in its own module (``SPEC``). The registry knows:
+
+- the built-in controllers, :data:`BUILTIN_CONTROLLERS` (modules ``firmware.<name>``);
+- controllers of installed packages, through the entry-point group ``dsptwin.controllers``
+  (``[project.entry-points."dsptwin.controllers"] mine = "mypkg.mine:SPEC"``), as python-can finds its
+  interfaces;
+- controllers registered at run time with :func:`register_controller` (tests, notebooks).
+
+Their names (:func:`controller_names`) are the CLI's choices and the gains files' allowed controllers; the
+spec (:func:`get_spec`) gives everything else. Modules are imported on first use, to keep import of this
+module cheap. See ``docs/adding-a-controller.md``.
 
 Options (``make_firmware(controller, arith, **options)``) are validated against the controller's table
 before anything is built, and resolved: :attr:`Firmware.options` holds every option of the controller,
@@ -15,9 +20,11 @@ given or default, so a firmware says exactly how it was built (gains files, head
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
+from importlib.metadata import entry_points
 from typing import Any
 
 import numpy as np
@@ -25,41 +32,96 @@ import numpy as np
 from firmware import arith as _arith
 from firmware import isr as _isr
 from firmware import peripherals
-from firmware.ctrlparts import Option, check_options
+from firmware.spec import ControllerSpec, Option
 from hardware.driver import DEFAULT_SAFE_STATE, safe_drive
 
+#: The controllers of this package, each the ``SPEC`` of module ``firmware.<name>``.
+BUILTIN_CONTROLLERS = ("pid", "flic", "smc")
 
-@dataclass(frozen=True)
-class ControllerSpec:
-    """What the registry needs to know of a controller."""
+#: Entry-point group of controllers from other packages (each entry point loads a ControllerSpec).
+ENTRY_POINT_GROUP = "dsptwin.controllers"
 
-    make_step: Callable[[_arith.Arith], Callable]
-    n_state: int
-    gain_names: tuple[str, ...]
-    default_gains: np.ndarray
-    gain_lo: np.ndarray
-    gain_hi: np.ndarray
-    encode_gains: Callable[..., np.ndarray]  # (values_si, A, **options) -> A.dtype array
-    options: tuple[Option, ...]  # the keywords encode_gains takes
-    encoded_layout: tuple[tuple[str, int], ...]  # (name, Q) of each entry of the encoded gain array
+_SPECS: dict[str, ControllerSpec] = {}
+_LOADED = False
 
 
-def _controllers() -> dict[str, ControllerSpec]:
-    from firmware import pid
+def _load() -> dict[str, ControllerSpec]:
+    global _LOADED
+    if not _LOADED:
+        for name in BUILTIN_CONTROLLERS:
+            _SPECS.setdefault(name, importlib.import_module(f"firmware.{name}").SPEC)
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            spec = ep.load()
+            if not isinstance(spec, ControllerSpec) or spec.name != ep.name:
+                raise ValueError(f"entry point {ep.name!r} of {ENTRY_POINT_GROUP!r} ({ep.value}) must be a "
+                                 f"ControllerSpec named {ep.name!r}")
+            _SPECS.setdefault(spec.name, spec)
+        _LOADED = True
+    return _SPECS
 
-    specs = {
-        "pid": ControllerSpec(pid.make_pid_step, pid.N_STATE, pid.GAIN_NAMES, pid.DEFAULT_GAINS, pid.GAIN_LO,
-                              pid.GAIN_HI, pid.encode_gains, pid.OPTIONS, pid.ENCODED_LAYOUT),
-    }
-    # --- FLIC / SMC: add "flic" and "smc" entries here -------------------------------------------------
-    from firmware import flic, smc
 
-    specs["flic"] = ControllerSpec(flic.make_flic_step, flic.N_STATE, flic.GAIN_NAMES, flic.DEFAULT_GAINS,
-                                   flic.GAIN_LO, flic.GAIN_HI, flic.encode_gains, flic.OPTIONS,
-                                   flic.ENCODED_LAYOUT)
-    specs["smc"] = ControllerSpec(smc.make_smc_step, smc.N_STATE, smc.GAIN_NAMES, smc.DEFAULT_GAINS,
-                                  smc.GAIN_LO, smc.GAIN_HI, smc.encode_gains, smc.OPTIONS, smc.ENCODED_LAYOUT)
-    return specs
+def register_controller(spec: ControllerSpec, replace: bool = False) -> ControllerSpec:
+    """Add ``spec`` to the registry (``make_firmware(spec.name, ...)``, the CLI, gains files, export).
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+        The controller.
+    replace : bool
+        Allow replacing a registered controller of the same name (its cached builds are dropped).
+
+    Raises
+    ------
+    ValueError
+        If a controller of that name is registered already and ``replace`` is False.
+    """
+    specs = _load()
+    if spec.name in specs and specs[spec.name] is not spec:
+        if not replace:
+            raise ValueError(f"controller {spec.name!r} is registered already (replace=True replaces it)")
+        _drop_builds(spec.name)
+    specs[spec.name] = spec
+    return spec
+
+
+def unregister_controller(name: str) -> None:
+    """Remove a controller added by :func:`register_controller` (its cached builds too).
+
+    Raises
+    ------
+    ValueError
+        For a built-in or unknown controller.
+    """
+    if name in BUILTIN_CONTROLLERS:
+        raise ValueError(f"controller {name!r} is built in: it cannot be unregistered")
+    get_spec(name)
+    del _SPECS[name]
+    _drop_builds(name)
+
+
+def _drop_builds(name: str) -> None:
+    for cache in (_CACHE, _ISRS):
+        for key in [k for k in cache if k[0] == name]:
+            del cache[key]
+
+
+def controller_names() -> tuple[str, ...]:
+    """Names of every registered controller: the built-in ones first, in :data:`BUILTIN_CONTROLLERS` order."""
+    return tuple(_load())
+
+
+def get_spec(controller: str) -> ControllerSpec:
+    """The spec of ``controller``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown controller, naming the registered ones.
+    """
+    specs = _load()
+    if controller not in specs:
+        raise ValueError(f"controller = {controller!r} is not one of {sorted(specs)}")
+    return specs[controller]
 
 
 def controller_options(controller: str) -> tuple[Option, ...]:
@@ -70,17 +132,7 @@ def controller_options(controller: str) -> tuple[Option, ...]:
     ValueError
         For an unknown controller.
     """
-    return _spec(controller).options
-
-
-def _spec(controller: str) -> ControllerSpec:
-    specs = _controllers()
-    if controller not in specs:
-        raise ValueError(f"controller = {controller!r} is not one of {sorted(specs)}")
-    return specs[controller]
-
-
-CONTROLLER_NAMES = ("pid", "flic", "smc")
+    return get_spec(controller).options
 
 
 @dataclass
@@ -89,6 +141,7 @@ class Firmware:
 
     controller: str
     arith: str
+    spec: ControllerSpec = field(repr=False)
     isr: Any
     dtype: Any
     gain_names: tuple[str, ...]
@@ -128,12 +181,13 @@ def make_firmware(controller: str, arith: str, **options: Any) -> Firmware:
 
     Parameters
     ----------
-    controller : {"pid", "flic", "smc"}
+    controller : str
+        A registered controller (:func:`controller_names`: ``"pid"``, ``"flic"``, ``"smc"`` built in).
     arith : {"fixed", "float"}
     **options
-        Passed to the controller's ``encode_gains``, see its ``OPTIONS`` (:func:`controller_options`):
-        ``fc_hz`` (all: derivative filter corner frequency, Hz), ``feedforward`` (PID, FLIC: bool, default
-        True), ``phi`` (SMC: boundary layer, default 0 = sign law).
+        The controller's options (:func:`controller_options`), e.g. ``fc_hz`` (derivative filter corner
+        frequency, Hz), ``feedforward`` (PID, FLIC: bool, default True), ``phi`` (SMC: boundary layer,
+        default 0 = sign law).
 
     Raises
     ------
@@ -142,15 +196,15 @@ def make_firmware(controller: str, arith: str, **options: Any) -> Firmware:
         allowed ones) or an option value outside its allowed range.
     """
     A = _arith.get(arith)
-    spec = _spec(controller)
-    resolved = check_options(options, spec.options, controller)
+    spec = get_spec(controller)
+    resolved = spec.resolve_options(options)
     key = (controller, arith, tuple(resolved.items()))
     if key not in _CACHE:
         spec.encode_gains(spec.default_gains, A, **resolved)  # the encoder's own checks, before any build
         if (controller, arith) not in _ISRS:
             _ISRS[controller, arith] = _isr.make_isr(spec.make_step, A, spec.n_state)
         _CACHE[key] = Firmware(
-            controller=controller, arith=arith, isr=_ISRS[controller, arith],
+            controller=controller, arith=arith, spec=spec, isr=_ISRS[controller, arith],
             dtype=A.dtype, gain_names=spec.gain_names, default_gains=spec.default_gains.copy(),
             gain_bounds=(spec.gain_lo.copy(), spec.gain_hi.copy()), tbprd=peripherals.TBPRD,
             n_ctrl=spec.n_state, _encode=partial(spec.encode_gains, A=A, **resolved), options=resolved,

@@ -66,42 +66,18 @@ import numpy as np
 from firmware import model as M
 from firmware import qformats as Q
 from firmware.arith import Arith
-from firmware.ctrlparts import Option, check_gains, make_error_filter
+from firmware.ctrlparts import FC_HZ, FILTER_ENCODED, FILTER_STATE, make_error_filter, pid_like_tf
 from firmware.isr import REF_Q1, REF_QD1, REF_QDD1, REF_TAU1
-from firmware.pid import DEFAULT_FC_HZ, FC_HZ, filter_coefficients
+from firmware.spec import ControllerSpec, Encoded, Gain, Option, StateVar
 
-X_EPREV, X_D, X_PRIMED, X_SIG, X_UC = range(5)
-NPJ = 5
-N_STATE = 2 * NPJ
-G_S1, G_K, G_INVPHI, G_KZ, G_CACC, G_CVEL, G_CTAU, G_FA, G_FB = range(9)
-NGJ = 9
-N_GAINS = 2 * NGJ
-
-GAIN_NAMES = ("s1", "k1", "s2", "k2")
-DEFAULT_GAINS = np.array([20.0, 4.0, 20.0, 4.0])
-GAIN_LO = np.zeros(4)
-GAIN_HI = np.array([500.0, 24.0, 500.0, 24.0])
 DEFAULT_PHI = 0.0  # rad/s: the sign law of eq. 26
 PHI_MIN = 1e-3
 PHI_MAX = 100.0
 #: Boundary-layer width on sigma [rad/s]; 0 selects the sign law.
 PHI = Option("phi", DEFAULT_PHI, "boundary-layer width on sigma [rad/s], 0 = sign(sigma) (eq. 26)",
              f"0 or [{PHI_MIN}, {PHI_MAX}]", lambda x: x == 0.0 or PHI_MIN <= x <= PHI_MAX)
-#: Options of :func:`encode_gains` (keyword, default, allowed values).
-OPTIONS = (FC_HZ, PHI)
 
 Q_R = 20  # normalised switching function sat(sigma / phi) in [-1, 1]
-GAIN_Q = (Q.Q_GAIN, Q.Q_VOLT, Q.Q_GAIN, Q.Q_COEF, Q.Q_COEF, Q.Q_COEF, Q.Q_COEF, Q.Q_COEF, Q.Q_GAIN)
-_ENC_NAMES = ("s", "k", "inv_phi", "k_z2", "c_acc", "c_vel", "c_tau", "filter_a", "filter_b")
-#: ``(name, Q)`` of each entry of the encoded gain array (the C header exporter writes these).
-ENCODED_LAYOUT = tuple((f"{name}{j + 1}", q) for j in range(2)
-                       for name, q in zip(_ENC_NAMES, GAIN_Q, strict=True))
-
-SH_S = Q.Q_ERR + Q.Q_GAIN - Q.Q_RATE  # e * S1 -> rad/s
-SH_PHI = Q.Q_RATE + Q.Q_GAIN - Q_R  # sigma * (1/phi) -> 1
-SH_K = Q.Q_VOLT + Q_R - Q.Q_VOLT  # k * r -> V
-SH_C = Q.Q_COEF + Q.Q_RATE - Q.Q_VOLT  # c (Q24) * rate/accel (Q20) -> V
-SH_T = Q.Q_COEF + Q.Q_TORQUE - Q.Q_VOLT  # c_tau (Q24) * tau (Q20) -> V
 
 
 def model_coefficients(model: np.ndarray = M.MODEL) -> np.ndarray:
@@ -115,38 +91,42 @@ def model_coefficients(model: np.ndarray = M.MODEL) -> np.ndarray:
     return out
 
 
-def encode_gains(values_si: np.ndarray, A: Arith, fc_hz: float = DEFAULT_FC_HZ, phi: float = DEFAULT_PHI,
-                 model: np.ndarray = M.MODEL) -> np.ndarray:
-    """Gain array of ``A.dtype`` from ``(s1, k1, s2, k2)`` in SI units.
+def _coef(c, i: int) -> float:
+    return model_coefficients(c.model)[c.joint, i]
 
-    Parameters
-    ----------
-    values_si : array of 4 float
-        Sliding-surface slope ``S1`` [1/s] and switching gain ``k`` [V] per joint.
-    A : Arith
-        Target arithmetic.
-    fc_hz : float
-        Corner frequency of the filter of ``z2 = e'`` (as the PID's derivative filter).
-    phi : float
-        Boundary-layer width [rad/s] on sigma: 0 (default) for the ``sign`` law, else in [1e-3, 100].
-    model : np.ndarray[float32]
-        Firmware model data the coefficients come from.
 
-    Raises
-    ------
-    ValueError
-        Naming the gain (or option), its value and the allowed range.
-    """
-    v = check_gains(values_si, GAIN_NAMES, GAIN_LO, GAIN_HI)
-    phi = PHI.check(phi)
-    a, b = filter_coefficients(FC_HZ.check(fc_hz))
-    coef = model_coefficients(model)
-    si = []
-    for j in range(2):
-        s1, k = v[2 * j: 2 * j + 2]
-        c_acc, c_vel, c_tau = coef[j]
-        si += [s1, k, 0.0 if phi == 0.0 else 1.0 / phi, c_acc * s1 - c_vel, c_acc, c_vel, c_tau, a, b]
-    return A.encode(si, GAIN_Q * 2)
+GAINS = (
+    Gain("s", "1/s", (20.0, 20.0), 0.0, 500.0, "sliding-surface slope S1 (sigma = S1 e + de/dt)"),
+    Gain("k", "V", (4.0, 4.0), 0.0, 24.0, "switching gain"),
+)
+STATE = (
+    *FILTER_STATE,  # D is z2
+    StateVar("SIG", Q.Q_RATE, "last sigma [rad/s]"),
+    StateVar("UC", Q.Q_VOLT, "last switching term u_c [V]"),
+)
+ENCODED = (
+    Encoded("s", "S1", Q.Q_GAIN, lambda c: c.gains["s"], "S1 [1/s]"),
+    Encoded("k", "K", Q.Q_VOLT, lambda c: c.gains["k"], "k [V]"),
+    Encoded("inv_phi", "INVPHI", Q.Q_GAIN,
+            lambda c: 0.0 if c.options["phi"] == 0.0 else 1.0 / c.options["phi"],
+            "1/phi [s/rad], 0 = sign(sigma) (the default option phi = 0)"),
+    Encoded("k_z2", "KZ", Q.Q_COEF, lambda c: _coef(c, 0) * c.gains["s"] - _coef(c, 1),
+            "c_acc S1 - c_vel [V s/rad]"),
+    Encoded("c_acc", "CACC", Q.Q_COEF, lambda c: _coef(c, 0), "c_acc = n J_m R_a / K_m [V s^2/rad]"),
+    Encoded("c_vel", "CVEL", Q.Q_COEF, lambda c: _coef(c, 1), "c_vel = n (K_b + R_a B_m / K_m) [V s/rad]"),
+    Encoded("c_tau", "CTAU", Q.Q_COEF, lambda c: _coef(c, 2), "c_tau = R_a / (n K_m) [V/(N m)]"),
+    *FILTER_ENCODED,
+)
+X_EPREV, X_D, X_PRIMED, X_SIG, X_UC = range(len(STATE))
+G_S1, G_K, G_INVPHI, G_KZ, G_CACC, G_CVEL, G_CTAU, G_FA, G_FB = range(len(ENCODED))
+NPJ = len(STATE)
+NGJ = len(ENCODED)
+
+SH_S = Q.Q_ERR + Q.Q_GAIN - Q.Q_RATE  # e * S1 -> rad/s
+SH_PHI = Q.Q_RATE + Q.Q_GAIN - Q_R  # sigma * (1/phi) -> 1
+SH_K = Q.Q_VOLT + Q_R - Q.Q_VOLT  # k * r -> V
+SH_C = Q.Q_COEF + Q.Q_RATE - Q.Q_VOLT  # c (Q24) * rate/accel (Q20) -> V
+SH_T = Q.Q_COEF + Q.Q_TORQUE - Q.Q_VOLT  # c_tau (Q24) * tau (Q20) -> V
 
 
 def make_smc_step(A: Arith):
@@ -159,9 +139,10 @@ def make_smc_step(A: Arith):
     rmin = A.const(-1.0, Q_R)
     zero = A.const(0.0, 0)
     filt = make_error_filter(A, X_EPREV, X_D, X_PRIMED, G_FA, G_FB)
+    n_joints = SPEC.n_joints
 
     def step(cs, gains, ref, qm, out):
-        for j in range(2):
+        for j in range(n_joints):
             xo = j * NPJ
             g = j * NGJ
             e = subs(load(ref, REF_Q1 + j), load(qm, j))
@@ -187,3 +168,23 @@ def make_smc_step(A: Arith):
             store(out, j, sat(adds(ueq, uc), vmin, vmax))
 
     return step
+
+
+def _linearise(g, options, joint, dt):
+    """Inside its boundary layer ``u_c = (k / phi) sigma`` is linear: the error feedback is then
+    ``(k/phi) S1 e + ((c_acc S1 - c_vel) + k/phi) z2`` with ``z2`` the filtered derivative, a PD law. With
+    ``phi = 0`` (the sign law, the default) the law has no linearisation: None (not screened)."""
+    phi = options["phi"]
+    if phi == 0.0:
+        return None
+    s1, k = g["s"], g["k"]
+    c_acc, c_vel, _ = model_coefficients()[joint]
+    return pid_like_tf(k / phi * s1, 0.0, c_acc * s1 - c_vel + k / phi, options["fc_hz"], dt)
+
+
+SPEC = ControllerSpec(
+    name="smc", summary="sliding-mode control of eqs. (19)-(27), signs derived from the motor model",
+    gains=GAINS, encoded=ENCODED, state=STATE, options=(FC_HZ, PHI), make_step=make_smc_step,
+    linearise=_linearise, c_constants=(("Q_R", Q_R),))
+#: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
+encode_gains = SPEC.encode_gains

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from firmware import make_firmware
-from firmware.registry import CONTROLLER_NAMES
+from firmware.registry import BUILTIN_CONTROLLERS
 from hil.canrun import run_can
 from hil.loop import simulate
 from plant.robot import PlantParams
@@ -33,7 +33,7 @@ def test_pso_tuned_fixed_point_pid_meets_the_target() -> None:
 
 
 @pytest.mark.parametrize("arith", ["fixed", "float"])
-@pytest.mark.parametrize("controller", CONTROLLER_NAMES)
+@pytest.mark.parametrize("controller", BUILTIN_CONTROLLERS)
 @pytest.mark.parametrize("payload", [0.0, 0.3])
 def test_every_controller_completes_the_task(controller: str, arith: str, payload: float) -> None:
     fw = make_firmware(controller, arith)

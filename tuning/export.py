@@ -99,8 +99,8 @@ def header_text(fw: Firmware, gains_si: np.ndarray, meta: Mapping[str, Any] | No
     encoded = fw.encode_gains(gains_si)
     layout = encoded_layout(fw)
     if len(layout) != encoded.size:
-        raise ValueError(f"firmware.{fw.controller}.ENCODED_LAYOUT has {len(layout)} entries, the encoded "
-                         f"gains {encoded.size}")
+        raise ValueError(f"controller {fw.controller!r}: its encoded layout has {len(layout)} entries, the "
+                         f"encoded gains {encoded.size}")
     ctl, up = fw.controller, fw.controller.upper()
     sfx = "iq" if fw.arith == "fixed" else "f32"
     guard = f"DSPTWIN_GAINS_{_ident(ctl)}_{_ident(fw.arith)}_H"
@@ -120,7 +120,7 @@ def header_text(fw: Firmware, gains_si: np.ndarray, meta: Mapping[str, Any] | No
     for k, v in meta.items():
         lines.append(f" * {_comment(k)}: {_comment(v)}")
     lines += [" */", f"#ifndef {guard}", f"#define {guard}", "", "#include <stdint.h>", "",
-              f'#include "{ctl}.h"', '#include "model.h"', "", "/* Tuned gains, SI units, float32. */"]
+              f'#include "{ctl}_layout.h"', '#include "model.h"', "", "/* Tuned gains, SI units, float32. */"]
     for name, value in zip(fw.gain_names, gains_si, strict=True):
         lines.append(f"#define {p}_{_ident(name)}_F32 {c_float(value)}")
     lines += ["", "/* Options the gains are encoded with (in force through the gain array below). */",

@@ -54,7 +54,7 @@ from safeio import atomic_write
 from tuning.optimizer import Bounds
 
 if TYPE_CHECKING:
-    from firmware.ctrlparts import Option
+    from firmware.spec import Option
 
 __all__ = ["save_gains", "load_gains", "read_gains", "GainsFile"]
 
@@ -388,7 +388,7 @@ def load_firmware_gains(path: str | os.PathLike[str] | None, controller: str | N
         ``controller`` or ``arith`` is not a known one, and ``controller``/``arith`` None without a file.
     """
     from firmware.arith import ARITHS
-    from firmware.registry import CONTROLLER_NAMES, controller_options, make_firmware
+    from firmware.registry import controller_names, controller_options, make_firmware
 
     options: dict[str, Any] = {}
     gains = None
@@ -401,7 +401,7 @@ def load_firmware_gains(path: str | os.PathLike[str] | None, controller: str | N
         path = Path(path)
         doc = _load_toml(path)
         file_controller, file_arith = _header(path, doc, controller, arith)
-        controller = _known(path, "controller", file_controller, CONTROLLER_NAMES)
+        controller = _known(path, "controller", file_controller, controller_names())
         arith = _known(path, "arith", file_arith, sorted(ARITHS))
         base = make_firmware(controller, arith)
         lo, hi = base.gain_bounds

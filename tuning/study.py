@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware.registry import CONTROLLER_NAMES, Firmware
+from firmware.registry import BUILTIN_CONTROLLERS, Firmware, controller_names
 from hil.loop import COST_KINDS, Trace, simulate
 from plant.robot import PlantParams
 from tuning import report
@@ -65,7 +65,7 @@ class StudySettings:
         ``{"feedforward": False}``); a gains file's own options are overridden by these.
     """
 
-    controllers: tuple[str, ...] = CONTROLLER_NAMES
+    controllers: tuple[str, ...] = BUILTIN_CONTROLLERS  # the study compares its three
     arith: str = "fixed"
     payloads_kg: tuple[float, ...] = STUDY_PAYLOADS_KG
     particles: int = 30
@@ -78,10 +78,10 @@ class StudySettings:
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        bad = [c for c in self.controllers if c not in CONTROLLER_NAMES]
+        bad = [c for c in self.controllers if c not in controller_names()]
         if not self.controllers or bad:
             raise ValueError(f"controllers = {list(self.controllers)!r}: each must be one of "
-                             f"{list(CONTROLLER_NAMES)}")
+                             f"{list(controller_names())}")
         if self.arith not in ARITH_CHOICES:
             raise ValueError(f"arith = {self.arith!r} is not one of {list(ARITH_CHOICES)}")
         if not self.payloads_kg or not all(math.isfinite(m) and 0.0 <= m <= 1.0 for m in self.payloads_kg):

@@ -38,7 +38,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
 from dsptwin import __version__  # noqa: E402
-from firmware.registry import CONTROLLER_NAMES, Firmware  # noqa: E402
+from firmware.registry import Firmware, controller_names  # noqa: E402
 from hil.loop import simulate  # noqa: E402
 from plant.robot import PlantParams  # noqa: E402
 from safeio import atomic_write  # noqa: E402
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                "make -C examples/board run")
     p.add_argument("--gains", type=Path, default=None,
                    help="gains file (TOML, as tune writes it); default: the controller's built-in gains")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None,
+    p.add_argument("--controller", choices=controller_names(), default=None,
                    help="controller (default: the gains file's, else pid)")
     p.add_argument("--arith", choices=("fixed", "float"), default=None,
                    help="arithmetic (default: the gains file's, else fixed); fixed builds main.c on "

@@ -15,7 +15,7 @@ void A_SFX(flic_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_ST
     const A_REG ymax = A_CONST(10.0, Q_RATE);
     const A_REG ymin = A_CONST(-10.0, Q_RATE);
     int32_t j;
-    for (j = 0; j < 2; j++) {
+    for (j = 0; j < FLIC_N_JOINTS; j++) {
         A_STO *xs = cs + j * FLIC_NPJ;
         const A_STO *gs = gains + j * FLIC_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));

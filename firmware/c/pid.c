@@ -1,5 +1,6 @@
-/* PID: the single-source body pid_impl.h instantiated for IQ and float32. */
-#include "pid.h"
+/* pid: the single-source body pid_impl.h instantiated for IQ and float32.
+ * Generated from its ControllerSpec by `python -m firmware.generated`: do not edit by hand. */
+#include "pid_layout.h"
 
 #include "isr.h"
 #include "qformats.h"

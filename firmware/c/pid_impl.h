@@ -10,7 +10,7 @@ void A_SFX(pid_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO
     const A_REG vmax = A_CONST(V_LIMIT, Q_VOLT);
     const A_REG vmin = A_CONST(-V_LIMIT, Q_VOLT);
     int32_t j;
-    for (j = 0; j < 2; j++) {
+    for (j = 0; j < PID_N_JOINTS; j++) {
         A_STO *xs = cs + j * PID_NPJ;
         const A_STO *gs = gains + j * PID_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));

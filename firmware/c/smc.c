@@ -1,5 +1,6 @@
-/* SMC: the single-source body smc_impl.h instantiated for IQ and float32. */
-#include "smc.h"
+/* smc: the single-source body smc_impl.h instantiated for IQ and float32.
+ * Generated from its ControllerSpec by `python -m firmware.generated`: do not edit by hand. */
+#include "smc_layout.h"
 
 #include "isr.h"
 #include "qformats.h"

@@ -16,7 +16,7 @@ void A_SFX(smc_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO
     const A_REG rmin = A_CONST(-1.0, SMC_Q_R);
     const A_REG zero = A_CONST(0.0, 0);
     int32_t j;
-    for (j = 0; j < 2; j++) {
+    for (j = 0; j < SMC_N_JOINTS; j++) {
         A_STO *xs = cs + j * SMC_NPJ;
         const A_STO *gs = gains + j * SMC_NGJ;
         const A_REG e = A_SUBS(A_LOAD(ref, REF_Q1 + j), A_LOAD(qm, j));

@@ -101,23 +101,19 @@ def test_monotone_in_e_and_de(x, y) -> None:
     assert f11 <= f21 + F32_MONO_TOL and f11 <= f12 + F32_MONO_TOL
 
 
-def test_table_header_is_fresh_generation() -> None:
-    path = flic.Path(flic.__file__).resolve().parent / "c" / "flic_table.h"
-    assert path.read_text() == flic.table_header(), "run firmware.flic.write_table_header()"
-
-
 # ------------------------------------------------------------------------------------------ controller
 ANG = st.floats(-2 * np.pi, 2 * np.pi)
 FF = st.floats(-10.0, 10.0)  # feed-forward volts (the task's stay within a few V)
 GAINS = st.tuples(*[st.floats(float(lo), float(hi))
-                    for lo, hi in zip(flic.GAIN_LO, flic.GAIN_HI, strict=True)])
+                    for lo, hi in zip(flic.SPEC.gain_lo, flic.SPEC.gain_hi, strict=True)])
 # (q_d1, q_d2, q_m1, q_m2, v_ff1, v_ff2)
 SEQ = st.lists(st.tuples(ANG, ANG, ANG, ANG, FF, FF), min_size=1, max_size=25)
 
 
 def run(A, seq, gains=None, g=None, cs=None, feedforward=True):
     g = flic.encode_gains(np.array(gains), A, feedforward=feedforward) if g is None else g
-    return run_law(STEPS[A.name], flic.N_STATE, A, g, seq, lambda A, r: make_ref(A, r[0:2], ff=r[4:6]), cs)
+    return run_law(STEPS[A.name], flic.SPEC.n_state, A, g, seq,
+                   lambda A, r: make_ref(A, r[0:2], ff=r[4:6]), cs)
 
 
 @pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
@@ -170,7 +166,8 @@ def test_float_controller_exactly_odd(gains, seq) -> None:
 @given(gains=GAINS, seq=SEQ)
 def test_fixed_within_bound_of_float(gains, seq) -> None:
     g_iq = flic.encode_gains(np.array(gains), arith.IQ)
-    g_f = arith.IQ.decode(g_iq, flic.GAIN_Q * 2).astype(np.float32)  # same (quantised) gains
+    # the same quantised gains
+    g_f = arith.IQ.decode(g_iq, [q for _, q in flic.SPEC.encoded_layout]).astype(np.float32)
     fo, fs, _ = run(arith.F32, seq, g=g_f)
     io, _, _ = run(arith.IQ, seq, g=g_iq)
     # documented domain of the bound: no step at the output limit (there the conditional integration of the
@@ -193,4 +190,4 @@ def test_bad_gain_raises_naming_the_gain() -> None:
     with pytest.raises(ValueError, match="shape"):
         flic.encode_gains(np.ones(4), arith.F32)
     with pytest.raises(ValueError, match="feedforward = 0 is not a bool"):
-        flic.encode_gains(flic.DEFAULT_GAINS, arith.IQ, feedforward=0)
+        flic.encode_gains(flic.SPEC.default_gains, arith.IQ, feedforward=0)

@@ -54,7 +54,7 @@ SIG = st.one_of(st.floats(-50.0, 50.0), st.sampled_from([0.0, 2000.0, -2000.0]))
 def _gains(c):
     m = CTRL[c]
     return st.tuples(*[st.one_of(st.floats(float(lo), float(hi)), st.sampled_from([float(lo), float(hi)]))
-                       for lo, hi in zip(m.GAIN_LO, m.GAIN_HI, strict=True)])
+                       for lo, hi in zip(m.SPEC.gain_lo, m.SPEC.gain_hi, strict=True)])
 
 
 @pytest.mark.parametrize("c", ["flic", "smc"])
@@ -69,7 +69,7 @@ def test_controller_steps_bit_exact(clib, c, A, data) -> None:
     g = m.encode_gains(np.array(gains), A, fc_hz=data.draw(st.floats(1.0, 500.0)), **opts)
     # angles (ref, measured), then rates, accelerations, torques and feed-forward volts of the reference
     seq = data.draw(st.lists(st.tuples(*[EXTREME_ANG] * 4, *[SIG] * 8), min_size=1, max_size=15))
-    cs_py = np.zeros(m.N_STATE, A.dtype)
+    cs_py = np.zeros(m.SPEC.n_state, A.dtype)
     cs_c = cs_py.copy()
     run_c = getattr(lib, f"{c}_run_{'iq' if A.fixed else 'f32'}")
     for v in seq:

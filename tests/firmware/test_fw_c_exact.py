@@ -15,14 +15,12 @@ from hypothesis import strategies as st
 from firmware import (
     arith,
     cbuild,
-    flic,
     isr,
     make_firmware,
     model,
     peripherals,
     pid,
     qformats,
-    smc,
     trajectory,
 )
 from firmware.cbuild import ptr
@@ -35,20 +33,15 @@ def _defines(header: str) -> dict[str, str]:
     return dict(re.findall(r"^#define (\w+) (\S+)", (C / header).read_text(), re.M))
 
 
-@pytest.mark.parametrize(("header", "module", "prefix"), [
-    ("model.h", model, ""), ("isr.h", isr, ""), ("pid.h", pid, "PID_"), ("qformats.h", qformats, ""),
-    ("flic.h", flic, "FLIC_"), ("smc.h", smc, "SMC_"),
-])
-def test_c_index_constants_match_python(header, module, prefix) -> None:
+@pytest.mark.parametrize(("header", "module"), [("model.h", model), ("isr.h", isr), ("qformats.h", qformats)])
+def test_c_index_constants_match_python(header, module) -> None:
+    """Hand-written C headers state Python constants (the controllers' layouts are generated: test_spec)."""
     defs = _defines(header)
     assert defs
     for name, val in defs.items():
         if name.startswith("DSPTWIN"):
             continue
-        py = getattr(module, name[len(prefix):])
-        assert float(val) == float(py), name
-    if prefix:  # the controller's gain layout: the C block size is the Python encoded layout's
-        assert int(defs[prefix + "N_GAINS"]) == len(module.ENCODED_LAYOUT) == 2 * module.NGJ
+        assert float(val) == float(getattr(module, name)), name
 
 
 def test_c_peripheral_constants_match_python(clib_plain) -> None:
@@ -111,7 +104,8 @@ def _pid_inputs(A, draw_vals):
 
 _PID_STEPS = {A.name: kernel(pid.make_pid_step(A)) for A in (arith.IQ, arith.F32)}
 ANG = st.floats(-2 * np.pi, 2 * np.pi)
-GAINS = st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in zip(pid.GAIN_LO, pid.GAIN_HI, strict=True)])
+GAINS = st.tuples(*[st.floats(float(lo), float(hi))
+                    for lo, hi in zip(pid.SPEC.gain_lo, pid.SPEC.gain_hi, strict=True)])
 
 
 @pytest.mark.parametrize("A", [arith.IQ, arith.F32], ids=["fixed", "float"])
@@ -122,7 +116,7 @@ GAINS = st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in zip(pid.GAIN_L
 def test_pid_step_bit_exact(clib, A, gains, fc, feedforward, seq) -> None:
     py_step = _PID_STEPS[A.name]
     g = pid.encode_gains(np.array(gains), A, fc_hz=fc, feedforward=feedforward)
-    cs_py = np.zeros(pid.N_STATE, A.dtype)
+    cs_py = np.zeros(pid.SPEC.n_state, A.dtype)
     cs_c = cs_py.copy()
     sfx = "iq" if A.fixed else "f32"
     for vals in seq:

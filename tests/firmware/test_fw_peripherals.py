@@ -24,11 +24,6 @@ def test_firmware_reads_the_hardware_file() -> None:
     assert P.ENCODER_PLACE == tuple(e.place for e in default_encoders())
 
 
-def test_qep_header_is_fresh_generation() -> None:
-    path = P.Path(P.__file__).resolve().parent / "c" / "qep_constants.h"
-    assert path.read_text() == P.qep_header(), "run firmware.peripherals.write_qep_header()"
-
-
 @given(j=st.sampled_from([0, 1]), frac=st.fractions(-1, 1))
 def test_iq_angle_within_one_lsb_of_the_exact_angle(j: int, frac: Fraction) -> None:
     counts = int(frac * P.COUNT_LIMIT[j])

@@ -18,7 +18,8 @@ FF = st.floats(-30.0, 30.0)
 
 
 def gains_of(m):
-    return st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in zip(m.GAIN_LO, m.GAIN_HI, strict=True)])
+    return st.tuples(*[st.floats(float(lo), float(hi))
+                       for lo, hi in zip(m.SPEC.gain_lo, m.SPEC.gain_hi, strict=True)])
 
 
 GAINS = gains_of(pid)
@@ -33,7 +34,7 @@ def ref_with_ff(A, r):
 
 def run(A, gains, seq, fc=50.0, cs=None, g=None):
     g = pid.encode_gains(np.array(gains), A, fc_hz=fc) if g is None else g
-    return run_law(STEPS[A.name], pid.N_STATE, A, g, seq, ref_with_ff, cs)
+    return run_law(STEPS[A.name], pid.SPEC.n_state, A, g, seq, ref_with_ff, cs)
 
 
 @pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
@@ -53,7 +54,7 @@ FF_STEPS = {(c, A.name): kernel(getattr(m, f"make_{c}_step")(A)) for c, m in FF_
 def run_ff(c, A, gains, seq, feedforward):
     m = FF_CTRL[c]
     g = m.encode_gains(np.array(gains), A, feedforward=feedforward)
-    return run_law(FF_STEPS[c, A.name], m.N_STATE, A, g, seq, ref_with_ff)
+    return run_law(FF_STEPS[c, A.name], m.SPEC.n_state, A, g, seq, ref_with_ff)
 
 
 @pytest.mark.parametrize("c", list(FF_CTRL))
@@ -87,13 +88,13 @@ def test_feedforward_flag_is_an_encoded_constant(c) -> None:
     """One 0/1 entry (Q0) per joint block, everything else unchanged by the switch."""
     m = FF_CTRL[c]
     for A in ARITHS:
-        on = m.encode_gains(m.DEFAULT_GAINS, A)
-        off = m.encode_gains(m.DEFAULT_GAINS, A, feedforward=False)
-        assert on.size == off.size == m.N_GAINS == len(m.ENCODED_LAYOUT) == 2 * m.NGJ
+        on = m.encode_gains(m.SPEC.default_gains, A)
+        off = m.encode_gains(m.SPEC.default_gains, A, feedforward=False)
+        assert on.size == off.size == m.SPEC.n_gains == len(m.SPEC.encoded_layout) == 2 * m.NGJ
         flags = [m.G_FF, m.NGJ + m.G_FF]
         assert list(on[flags]) == [1, 1] and list(off[flags]) == [0, 0]
         assert np.array_equal(np.delete(on, flags), np.delete(off, flags))
-    assert [m.ENCODED_LAYOUT[i] for i in flags] == [("feedforward1", 0), ("feedforward2", 0)]
+    assert [m.SPEC.encoded_layout[i] for i in flags] == [("feedforward1", 0), ("feedforward2", 0)]
 
 
 @given(gains=GAINS, seq=SEQ)
@@ -131,7 +132,7 @@ def walks(draw, min_size: int = 5, max_size: int = 40) -> list[tuple[float, ...]
 def test_fixed_within_bound_of_float(gains, seq) -> None:
     # the float run uses the IQ-quantised gains, so that the bound is about the arithmetic, not gain rounding
     g_iq = pid.encode_gains(np.array(gains), arith.IQ)
-    g_f = arith.IQ.decode(g_iq, pid.GAIN_Q * 2).astype(np.float32)
+    g_f = arith.IQ.decode(g_iq, [q for _, q in pid.SPEC.encoded_layout]).astype(np.float32)
     fo, fs, _ = run(arith.F32, gains, seq, g=g_f)
     io, _, _ = run(arith.IQ, gains, seq, g=g_iq)
     for j in range(2):
@@ -167,7 +168,7 @@ def test_reset_restores_initial_state(A, gains, seq) -> None:
 def test_fixed_point_never_overflows_silently(seq) -> None:
     """Over the documented domain every IQ intermediate either fits or is saturated: compare the IQ
     integrator/filter to an exact (unbounded) re-computation with the same rounding, saturating at int32."""
-    gains = tuple(pid.GAIN_HI)  # the most overflow-prone gains
+    gains = tuple(pid.SPEC.gain_hi)  # the most overflow-prone gains
     A = arith.IQ
     _, states, _ = run(A, gains, seq)
     g = pid.encode_gains(np.array(gains), A).astype(object)
@@ -191,9 +192,9 @@ def test_bad_gain_raises_naming_the_gain() -> None:
     with pytest.raises(ValueError, match=r"gain kd2 = 60.0 is outside the allowed range \[0.0, 50.0\]"):
         pid.encode_gains(np.array([1, 1, 1, 1, 1, 60.0]), arith.IQ)
     with pytest.raises(ValueError, match="fc_hz"):
-        pid.encode_gains(pid.DEFAULT_GAINS, arith.F32, fc_hz=600.0)
+        pid.encode_gains(pid.SPEC.default_gains, arith.F32, fc_hz=600.0)
     with pytest.raises(ValueError, match=r"feedforward = 1 is not a bool \(allowed: true or false\)"):
-        pid.encode_gains(pid.DEFAULT_GAINS, arith.F32, feedforward=1)
+        pid.encode_gains(pid.SPEC.default_gains, arith.F32, feedforward=1)
 
 
 def test_make_firmware_resolves_and_validates_options() -> None:
@@ -204,7 +205,7 @@ def test_make_firmware_resolves_and_validates_options() -> None:
     fw = make_firmware("pid", "fixed", feedforward=False)
     assert fw.options == {"fc_hz": pid.DEFAULT_FC_HZ, "feedforward": False}
     assert list(fw.encode_gains(fw.default_gains)[[pid.G_FF, pid.NGJ + pid.G_FF]]) == [0, 0]
-    assert fw.encoded_layout == pid.ENCODED_LAYOUT
+    assert fw.encoded_layout == pid.SPEC.encoded_layout
     assert make_firmware("pid", "fixed") is make_firmware("pid", "fixed", feedforward=True, fc_hz=50)
     assert fw.isr is make_firmware("pid", "fixed").isr  # options are data: one ISR build serves them all
     assert [o.name for o in controller_options("smc")] == ["fc_hz", "phi"]

@@ -4,7 +4,7 @@ surface on the motor model, reset, fixed-vs-float bound, gain and option validat
 import numpy as np
 import pytest
 from fwhelpers import make_ref, run_law
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from firmware import arith, make_firmware, model, smc
@@ -16,7 +16,8 @@ STEPS = {A.name: kernel(smc.make_smc_step(A)) for A in ARITHS}
 ANG = st.floats(-2 * np.pi, 2 * np.pi)
 SMALL = st.floats(-0.05, 0.05)
 RATE = st.floats(-5.0, 5.0)
-GAINS = st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in zip(smc.GAIN_LO, smc.GAIN_HI, strict=True)])
+GAINS = st.tuples(*[st.floats(float(lo), float(hi))
+                    for lo, hi in zip(smc.SPEC.gain_lo, smc.SPEC.gain_hi, strict=True)])
 PHI = st.one_of(st.just(0.0), st.floats(smc.PHI_MIN, smc.PHI_MAX))
 # (q_r1, q_r2, q_m1, q_m2, qd_r1, qd_r2, qdd_r1, qdd_r2, tau1, tau2)
 STEP_IN = st.tuples(ANG, ANG, ANG, ANG, RATE, RATE, st.floats(-10, 10), st.floats(-10, 10), st.floats(-3, 3),
@@ -30,7 +31,7 @@ def smc_ref(A, r):
 
 def run(A, seq, gains=None, phi=smc.DEFAULT_PHI, g=None, cs=None):
     g = smc.encode_gains(np.array(gains), A, phi=phi) if g is None else g
-    return run_law(STEPS[A.name], smc.N_STATE, A, g, seq, smc_ref, cs)
+    return run_law(STEPS[A.name], smc.SPEC.n_state, A, g, seq, smc_ref, cs)
 
 
 def sig_uc(A, states):
@@ -65,16 +66,33 @@ def test_default_is_the_sign_law(A, gains, seq) -> None:
     assert np.array_equal(uc, np.sign(sigma) * kq)  # sign(0) = 0: on the surface u_c = 0
 
 
-@pytest.mark.parametrize("A", ARITHS, ids=["fixed", "float"])
+# the float bound's tolerance missed the floor of r amplified by k here (a CI failure of the old test)
+@example(gains=(0.0, 19.0, 0.0, 0.0), phi=31.0, seq=[(0.0,) * 10, (1e-6,) + (0.0,) * 9])
 @given(gains=GAINS, phi=st.floats(0.01, smc.PHI_MAX), seq=SEQ)
-def test_boundary_layer_bounds_chattering(A, gains, phi, seq) -> None:
-    """With a boundary layer u_c is Lipschitz in sigma: |du_c| <= (k / phi) |d sigma| (+ rounding)."""
+def test_boundary_layer_bounds_chattering_fixed(gains, phi, seq) -> None:
+    """IQ: u_c is Lipschitz in sigma, exactly: with the encoded k and 1/phi (Python ints), floors that are
+    monotone give ``|dr| <= ceil(|d sigma| ip / 2^16)`` and ``|du_c| <= ceil(k |dr| / 2^20)``."""
+    A = arith.IQ
+    g = smc.encode_gains(np.array(gains), A, phi=phi)
+    _, states, _ = run(A, seq, g=g)
+    for j in range(2):
+        k_q, ip_q = int(g[j * smc.NGJ + smc.G_K]), int(g[j * smc.NGJ + smc.G_INVPHI])
+        sig = [int(v) for v in states[:, j * smc.NPJ + smc.X_SIG]]
+        uc = [int(v) for v in states[:, j * smc.NPJ + smc.X_UC]]
+        for i in range(1, len(sig)):
+            dr = -(-abs(sig[i] - sig[i - 1]) * ip_q // 2**smc.SH_PHI)  # ceil, exact
+            assert abs(uc[i] - uc[i - 1]) <= -(-k_q * dr // 2**smc.SH_K)
+
+
+@given(gains=GAINS, phi=st.floats(0.01, smc.PHI_MAX), seq=SEQ)
+def test_boundary_layer_bounds_chattering_float(gains, phi, seq) -> None:
+    """float32: |du_c| <= (k / phi) |d sigma| up to float32 rounding of the two products."""
+    A = arith.F32
     _, states, _ = run(A, seq, gains, phi)
     sigma, uc = sig_uc(A, states)
     k = np.array([gains[1], gains[3]])
-    lsb = 4 * 2.0**-20 if A.fixed else 1e-5 * k
     assert np.all(np.abs(np.diff(uc, axis=0)) <= (k / phi) * np.abs(np.diff(sigma, axis=0)) * (1 + 1e-4)
-                  + lsb + k * 2e-6 * (1 / phi))
+                  + 1e-5 * k + k * 2e-6 * (1 / phi))
 
 
 def test_sign_law_chatters_and_boundary_layer_does_not() -> None:
@@ -113,7 +131,7 @@ def _motor_loop(A, gains, phi, e0, n=1500):
     mu1, mu2 = -(bm / jm + km * kb / (jm * ra)), km / (jm * ra)
     tau = 0.5  # constant joint load torque, known to the controller (tau_L)
     g = smc.encode_gains(np.array(gains), A, phi=phi)
-    cs = np.zeros(smc.N_STATE, A.dtype)
+    cs = np.zeros(smc.SPEC.n_state, A.dtype)
     th, om = -e0 * nn, 0.0  # motor angle and rate; reference at rest at 0
     sig = []
     for _ in range(n):
@@ -155,7 +173,7 @@ FIXED_VS_FLOAT_V = 5e-3
                               st.floats(-3, 3), st.floats(-1, 1)), min_size=1, max_size=25))
 def test_fixed_within_bound_of_float(gains, phi, seq) -> None:
     g_iq = smc.encode_gains(np.array(gains), arith.IQ, phi=phi)
-    g_f = arith.IQ.decode(g_iq, smc.GAIN_Q * 2).astype(np.float32)
+    g_f = arith.IQ.decode(g_iq, [q for _, q in smc.SPEC.encoded_layout]).astype(np.float32)
     fo, fs, _ = run(arith.F32, seq, g=g_f)
     io, _, _ = run(arith.IQ, seq, g=g_iq)
     assume(np.all(np.abs(fs[:, [smc.X_D, smc.NPJ + smc.X_D]]) < 2000.0))  # z2 inside the Q20 range
@@ -168,8 +186,8 @@ def test_bad_input_raises_naming_the_field() -> None:
     with pytest.raises(ValueError, match=r"gain k1 = 30.0 is outside the allowed range \[0.0, 24.0\]"):
         smc.encode_gains(np.array([1, 30.0, 1, 1]), arith.IQ)
     with pytest.raises(ValueError, match=r"phi = 0.0001 is outside the allowed range 0 or \[0.001, 100.0\]"):
-        smc.encode_gains(smc.DEFAULT_GAINS, arith.F32, phi=1e-4)
+        smc.encode_gains(smc.SPEC.default_gains, arith.F32, phi=1e-4)
     with pytest.raises(ValueError, match=r"phi = 0.0001 is outside"):
         make_firmware("smc", "fixed", phi=1e-4)  # before any build
     with pytest.raises(ValueError, match="phi = True is not a number"):
-        smc.encode_gains(smc.DEFAULT_GAINS, arith.F32, phi=True)
+        smc.encode_gains(smc.SPEC.default_gains, arith.F32, phi=True)

@@ -124,18 +124,29 @@ def test_exported_header_compiles_and_runs_bit_exact(tmp_path: Path, controller:
     lo, hi = fw.gain_bounds
     gains = np.clip(fw.default_gains * np.linspace(1.3, 0.7, fw.default_gains.size), lo, hi)  # not defaults
     header = write_header(tmp_path / f"gains_{controller}_{arith}.h", fw, gains, {"cost": "mrse_deg"})
+    assert_header_runs_bit_exact(tmp_path, fw, gains, header)
+
+
+def assert_header_runs_bit_exact(tmp_path: Path, fw, gains: np.ndarray, header: Path,
+                                 extra_dir: Path | None = None) -> None:
+    """Build a C program from ``header``, firmware/c (and ``extra_dir``'s sources: a user's controller),
+    run it on a 3 s closed-loop count trace and require the Python firmware's outputs, bit for bit."""
     trace = simulate(fw, gains, seconds=3.0)
     counts = trace.counts & 0xFFFFFFFF
-    sfx = "iq" if arith == "fixed" else "f32"
-    up = controller.upper()
+    sfx = "iq" if fw.arith == "fixed" else "f32"
+    controller, up = fw.controller, fw.controller.upper()
     main = (MAIN_C.replace("HEADER", header.name).replace("CTYPE", "int32_t" if sfx == "iq" else "float")
             .replace("N_CTRL", f"{up}_N_STATE").replace("SFX", sfx)
             .replace("GAINS", f"dsptwin_{controller}_gains_{sfx}").replace("STEP", f"{controller}_run_{sfx}"))
     (tmp_path / "main.c").write_text(main)
     exe = tmp_path / "run"
     srcs = [str(p) for p in cbuild.sources() if p.suffix == ".c"]
-    cmd = ["gcc", *cbuild.CFLAGS, "-fsanitize=undefined", "-fno-sanitize-recover", f"-I{cbuild.C_DIR}",
-           f"-I{tmp_path}", str(tmp_path / "main.c"), *srcs, "-lm", "-o", str(exe)]
+    includes = [f"-I{cbuild.C_DIR}", f"-I{header.parent}"]
+    if extra_dir is not None:
+        srcs += [str(p) for p in sorted(extra_dir.glob("*.c"))]
+        includes.append(f"-I{extra_dir}")
+    cmd = ["gcc", *cbuild.CFLAGS, "-fsanitize=undefined", "-fno-sanitize-recover", *includes,
+           str(tmp_path / "main.c"), *srcs, "-lm", "-o", str(exe)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     n = len(counts)

@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware import make_firmware, pid
+from firmware import ctrlparts, flic, make_firmware, pid
 from hil.loop import simulate_batch
 from plant.robot import PlantParams
 from tuning import screening
@@ -22,7 +22,7 @@ def test_polynomial_poles_equal_python_control_feedback(g) -> None:
     a, b = pid.filter_coefficients(50.0)
     z = control.TransferFunction.z
     ctl = kp + kd * b * (z - 1) / (z - a)
-    if ki * 1e-3 >= screening.INTEGRATOR_LSB:
+    if ki * 1e-3 >= ctrlparts.INTEGRATOR_LSB:
         ctl = ctl + ki * 1e-3 / (z - 1)
     num, den = screening.joint_plant(PP, 0, 0.0)
     ref = control.poles(control.feedback(ctl * control.tf(num, den, 1e-3), 1))
@@ -73,7 +73,7 @@ def test_feedforward_switch_does_not_move_the_poles() -> None:
 
 
 def test_flic_linearisation_uses_the_surface_slopes() -> None:
-    sx, sy = screening.flc_slopes()
+    sx, sy = flic.flc_slopes()
     assert 15.0 < sx < 25.0 and 1.5 < sy < 2.5
     fw = make_firmware("flic", "fixed")
     assert screening.is_stable(fw, np.array([150.0, 1.0, 300.0, 150.0, 1.0, 300.0]), PP)  # kp_eq ~ 3000 V/rad
