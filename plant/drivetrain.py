@@ -47,7 +47,7 @@ Friction (peer study eq. 16, at each joint, link side)::
 ``g1 + g4`` ~ breakaway torque, the ``g1`` term the Stribeck dip, ``g4`` Coulomb, ``g6`` viscous. The
 defaults are the no-load friction of the drive seen at the link: the motor's static friction torque times
 the gear ratio plus the gearhead's no-load running torque and the joint bearings of a laboratory-built arm
-(see ``plant/defaults.toml`` for each value's source). The sharpness ``g2 = g5 = 50 s/rad`` develops the
+(see ``arms/prm2dof.toml`` for each value's source). The sharpness ``g2 = g5 = 50 s/rad`` develops the
 Coulomb torque within ~0.02 rad/s (the gear loss's band too); sharper, its slope at rest would make the
 bare links' friction rate exceed what RK4 integrates well at the 0.5 ms sub-step (:func:`plant.robot.pack`
 checks it).

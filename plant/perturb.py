@@ -1,9 +1,10 @@
-"""Perturbed plants: the uncertain parameters drawn within the ranges that ``plant/defaults.toml`` states.
+"""Perturbed plants: the uncertain parameters drawn within the ranges that ``arms/prm2dof.toml`` states.
 
-Each uncertain value in the parameter file carries its range beside it, ``<key>_range = [lo, hi]`` (with its
-source or "our estimate" in the comment), or ``<key>_range = "<other key>"`` to be drawn equal to another key
-of the same section (``K_b`` follows ``K_m``: they are one constant in SI units; ``g5`` follows ``g2``: one
-sharpness for the Stribeck and Coulomb terms). A value is drawn uniformly in its range, or log-uniformly
+Each uncertain value in the arm file (or a plant-parameter file) carries its range beside it,
+``<key>_range = [lo, hi]`` (with its source or "our estimate" in the comment), or
+``<key>_range = "<other key>"`` to be drawn equal to another key of the same table (``K_b`` follows
+``K_m``: they are one constant in SI units; ``g5`` follows ``g2``: one sharpness for the Stribeck and
+Coulomb terms). A value is drawn uniformly in its range, or log-uniformly
 when ``hi / lo >= LOG_RATIO`` (a range that spans a factor of 3 or more says the order of magnitude is what
 is uncertain).
 
@@ -15,21 +16,23 @@ The ranges are chosen so that every drawn plant integrates stably at the default
 stiffest corner of the friction ranges is tested); on a coarser ``base`` step :func:`plant.robot.pack`
 rejects a draw that needs more sub-steps and says how many.
 
-Draws are made plant by plant, parameter by parameter in file order, so plant ``i`` of ``n`` depends only
-on the generator's state and ``i``: the first ``k`` plants of ``n`` draws are the ``k`` plants of ``k``
-draws with the same seed.
+Draws are made plant by plant, parameter by parameter in the order of :meth:`PlantParams.to_dict` (an arm
+file's ranges are put in that order by :meth:`plant.armfile.ArmModel.plant_dict`), so plant ``i`` of ``n``
+depends only on the generator's state and ``i``: the first ``k`` plants of ``n`` draws are the ``k`` plants
+of ``k`` draws with the same seed. The parameters are named ``"section.key"`` of that dict
+(``"motor1.R_a"``, ``"gears.eta2"``).
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from plant.armfile import DEFAULT_ARM, plant_dict_from_file
 from plant.robot import RANGE_SUFFIX, PlantParams
 
 __all__ = ["LOG_RATIO", "MAX_PLANTS", "perturbation_ranges", "draw_plants", "describe"]
@@ -39,12 +42,11 @@ LOG_RATIO = 3.0
 #: Upper bound of ``n`` in :func:`draw_plants`.
 MAX_PLANTS = 100_000
 
-DEFAULT_FILE = Path(__file__).with_name("defaults.toml")
+DEFAULT_FILE = DEFAULT_ARM
 
 
 def _read_ranges(path: Path) -> dict[str, dict[str, Any]]:
-    with path.open("rb") as fh:
-        data = tomllib.load(fh)
+    data = plant_dict_from_file(path)
     base = PlantParams.from_dict(data)  # validates the values themselves
     fields = base.to_dict()
     out: dict[str, dict[str, Any]] = {}
@@ -93,7 +95,7 @@ def perturbation_ranges(path: str | Path | None = None) -> dict[str, dict[str, A
     Parameters
     ----------
     path : str or Path, optional
-        A plant parameter file (default: the packaged ``plant/defaults.toml``).
+        An arm file of a 2-joint planar arm or a plant-parameter file (default: ``arms/prm2dof.toml``).
 
     Returns
     -------
@@ -145,7 +147,7 @@ def draw_plants(base: PlantParams, n: int, rng: np.random.Generator,
     rng : numpy.random.Generator
         The source of the draws (the same seed gives the same plants).
     ranges : dict, optional
-        As :func:`perturbation_ranges` returns (default: those of ``plant/defaults.toml``).
+        As :func:`perturbation_ranges` returns (default: those of ``arms/prm2dof.toml``).
 
     Raises
     ------

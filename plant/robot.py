@@ -97,14 +97,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
 import numpy as np
 
-from hardware import DRIVE_COAST, DRIVE_NAMES, DRIVE_ON
+from hardware import DRIVE_COAST, DRIVE_NAMES, DRIVE_ON, EncoderSpec
 from plant.arm import (
     ARM_I1,
     ARM_I2,
@@ -133,6 +132,7 @@ from plant.motor import MotorParams, zoh_coefficients
 __all__ = [
     "PlantParams",
     "pack",
+    "pack_joint",
     "initial_state",
     "plant_step",
     "joint_angles",
@@ -269,7 +269,7 @@ class PlantParams:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, dict[str, float | int]]:
-        """Plain nested dict with the sections of ``plant/defaults.toml``."""
+        """Plain nested dict with the sections that :meth:`from_dict` reads."""
         d: dict[str, dict[str, float | int]] = {"plant": {"dt": self.dt, "substeps": self.substeps}}
         for section, obj in _sections(self).items():
             d[section] = dataclasses.asdict(obj)
@@ -311,10 +311,13 @@ class PlantParams:
 
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> PlantParams:
-        """Load a TOML parameter file (default: the packaged ``plant/defaults.toml``)."""
-        path = Path(__file__).with_name("defaults.toml") if path is None else Path(path)
-        with path.open("rb") as fh:
-            return cls.from_dict(tomllib.load(fh))
+        """Load an arm file or a plant-parameter file (default: the study's arm, ``arms/prm2dof.toml``).
+
+        See :func:`plant.armfile.plant_params_from_file`.
+        """
+        from plant.armfile import DEFAULT_ARM, plant_params_from_file  # the arm files build on this module
+
+        return plant_params_from_file(DEFAULT_ARM if path is None else path)
 
 
 def _sections(p: PlantParams) -> dict[str, object]:
@@ -355,6 +358,48 @@ def _check_friction_rate(params: PlantParams, h: float) -> None:
                          f"substeps = {params.substeps}: raise substeps to {need} or soften g2, g5")
 
 
+def pack_joint(pc: np.ndarray, o: int, m: MotorParams, n: float, fr: FrictionParams, bl: BacklashParams,
+               eta: float, loss_speed: float, encoder: EncoderSpec, h: float, where: str) -> None:
+    """Fill one joint's block of ``NMOT`` coefficients at ``pc[o:]`` (``M_*``, ``F_*``, ``BL_*``, ``G_*``,
+    ``I_*`` offsets): motor ZOH at the sub-step ``h``, gear, friction, backlash, encoder. Shared with the
+    N-joint plant (:mod:`plant.chain`); ``where`` names the motor in errors."""
+    a1, b1, _, _ = zoh_coefficients(m, h)
+    pc[o + M_AE], pc[o + M_BE] = a1, b1
+    pc[o + M_CAVG] = b1 * m.L_a / h  # mean of the ZOH current response, (1 - a1) / (alpha_1 h)
+    pc[o + M_RINV] = 1.0 / m.R_a
+    pc[o + M_KBN] = m.K_b * n
+    pc[o + M_KMN] = m.K_m * n
+    # Electrical lag correction: the armature current trails its quasi-static value by ~tau_e, which
+    # the sub-step mean above misses by ((1 - c) tau_e - c h / 2) dE/dt / R_a. dE/dt = K_b n * rotor
+    # acceleration, so the missed torque is exactly an inertia term: fold it into the rotor inertia.
+    c = pc[o + M_CAVG]
+    lag = ((1.0 - c) * m.L_a / m.R_a - c * h / 2.0) * (n * m.K_m) * (n * m.K_b) / m.R_a
+    pc[o + M_J] = n * n * m.J_m
+    pc[o + M_LAG] = lag
+    if lag >= 0.5 * n * n * m.J_m:
+        raise ValueError(f"{where}: electrical lag inertia {lag:.3g} kg m^2 is not small "
+                         f"against the reflected rotor inertia {n * n * m.J_m:.3g}: raise substeps")
+    pc[o + M_B] = n * n * m.B_m
+    pc[o + M_VS] = m.V_supply
+    pc[o + M_N] = n
+    # counts per radian of the shaft the encoder sits on (the link's or the rotor's)
+    pc[o + M_CPR] = 4.0 * encoder.lines / (2.0 * math.pi)
+    pc[o + M_ELINK] = 1.0 if encoder.place == "link" else 0.0
+    if eta < 1.0:
+        pc[o + G_KF], pc[o + G_KR] = 1.0 / eta - 1.0, 1.0 - eta
+        pc[o + G_VS2] = loss_speed ** 2
+        # widen the smooth sign's band with the torque: the loss's damper on the rotor never acts faster
+        # than LOSS_TIME, whatever the torque (RK4 is stable for h < 2.78 LOSS_TIME)
+        pc[o + G_KH] = pc[o + G_KF] * LOSS_TIME / (pc[o + M_J] - lag)
+        pc[o + G_RL] = 1.0 if bl.width == 0.0 else 0.0
+    i_lim = m.current_limit
+    if i_lim < math.inf:
+        pc[o + I_VLIM], pc[o + I_MAX] = m.R_a * i_lim, i_lim
+    pc[o + F_G1: o + F_G6 + 1] = (fr.g1, fr.g2, fr.g3, fr.g4, fr.g5, fr.g6)
+    pc[o + BL_RIGID] = 1.0 if bl.width == 0.0 else 0.0
+    pc[o + BL_HALF], pc[o + BL_K], pc[o + BL_C] = 0.5 * bl.width, bl.stiffness, bl.damping
+
+
 def pack(params: PlantParams) -> np.ndarray:
     """Coefficient vector ``pcoef`` read by :func:`plant_step` (includes python-control ZOH coefficients)."""
     pc = np.zeros(NPCOEF)
@@ -370,44 +415,9 @@ def pack(params: PlantParams) -> np.ndarray:
         raise ValueError("PlantParams.arm: with backlash the links are bodies of their own and need positive "
                          f"inertia about their joints (got {pc[ARM_I1]!r}, {pc[ARM_I2]!r} kg m^2)")
     for j in range(2):
-        m, n, fr, bl = params.motors[j], params.ratios[j], params.friction[j], params.backlash[j]
-        a1, b1, _, _ = zoh_coefficients(m, h)
-        o = P_MOT + j * NMOT
-        pc[o + M_AE], pc[o + M_BE] = a1, b1
-        pc[o + M_CAVG] = b1 * m.L_a / h  # mean of the ZOH current response, (1 - a1) / (alpha_1 h)
-        pc[o + M_RINV] = 1.0 / m.R_a
-        pc[o + M_KBN] = m.K_b * n
-        pc[o + M_KMN] = m.K_m * n
-        # Electrical lag correction: the armature current trails its quasi-static value by ~tau_e, which
-        # the sub-step mean above misses by ((1 - c) tau_e - c h / 2) dE/dt / R_a. dE/dt = K_b n * rotor
-        # acceleration, so the missed torque is exactly an inertia term: fold it into the rotor inertia.
-        c = pc[o + M_CAVG]
-        lag = ((1.0 - c) * m.L_a / m.R_a - c * h / 2.0) * (n * m.K_m) * (n * m.K_b) / m.R_a
-        pc[o + M_J] = n * n * m.J_m
-        pc[o + M_LAG] = lag
-        if lag >= 0.5 * n * n * m.J_m:
-            raise ValueError(f"PlantParams.motors[{j}]: electrical lag inertia {lag:.3g} kg m^2 is not small "
-                             f"against the reflected rotor inertia {n * n * m.J_m:.3g}: raise substeps")
-        pc[o + M_B] = n * n * m.B_m
-        pc[o + M_VS] = m.V_supply
-        pc[o + M_N] = n
-        # counts per radian of the shaft the encoder sits on (the link's or the rotor's)
-        pc[o + M_CPR] = 4.0 * encoders[j].lines / (2.0 * math.pi)
-        pc[o + M_ELINK] = 1.0 if encoders[j].place == "link" else 0.0
-        eta = params.gears.efficiencies[j]
-        if eta < 1.0:
-            pc[o + G_KF], pc[o + G_KR] = 1.0 / eta - 1.0, 1.0 - eta
-            pc[o + G_VS2] = params.gears.loss_speed ** 2
-            # widen the smooth sign's band with the torque: the loss's damper on the rotor never acts faster
-            # than LOSS_TIME, whatever the torque (RK4 is stable for h < 2.78 LOSS_TIME)
-            pc[o + G_KH] = pc[o + G_KF] * LOSS_TIME / (pc[o + M_J] - lag)
-            pc[o + G_RL] = 1.0 if bl.width == 0.0 else 0.0
-        i_lim = m.current_limit
-        if i_lim < math.inf:
-            pc[o + I_VLIM], pc[o + I_MAX] = m.R_a * i_lim, i_lim
-        pc[o + F_G1: o + F_G6 + 1] = (fr.g1, fr.g2, fr.g3, fr.g4, fr.g5, fr.g6)
-        pc[o + BL_RIGID] = 1.0 if bl.width == 0.0 else 0.0
-        pc[o + BL_HALF], pc[o + BL_K], pc[o + BL_C] = 0.5 * bl.width, bl.stiffness, bl.damping
+        pack_joint(pc, P_MOT + j * NMOT, params.motors[j], params.ratios[j], params.friction[j],
+                   params.backlash[j], params.gears.efficiencies[j], params.gears.loss_speed, encoders[j], h,
+                   f"PlantParams.motors[{j}]")
     return pc
 
 

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware import default_encoders
+from hardware import EncoderSpec, default_encoders
 from hardware.encoders import DEFAULT_FILE as HARDWARE_FILE
 from hardware.encoders import load_encoders
 from plant.drivetrain import BacklashParams, EncoderParams, FrictionParams, GearParams
 from plant.robot import NPCOEF, PlantParams, pack
 
-DEFAULTS = Path(__file__).parents[2] / "plant" / "defaults.toml"
+DEFAULTS = Path(__file__).parents[2] / "arms" / "prm2dof.toml"
 
 
 def test_packaged_toml_equals_code_defaults() -> None:
@@ -24,13 +24,13 @@ def test_packaged_toml_equals_code_defaults() -> None:
 
 
 def test_encoders_are_stated_once_for_plant_and_firmware() -> None:
-    """plant/defaults.toml [encoders] == hardware/prm2dof.toml == EncoderParams() (the firmware reads the
+    """arms/prm2dof.toml's encoders == hardware/prm2dof.toml == EncoderParams() (the firmware reads the
     hardware file too)."""
     with DEFAULTS.open("rb") as fh:
-        table = tomllib.load(fh)["encoders"]
-    from_toml = EncoderParams(**table)
-    assert from_toml == EncoderParams() == PlantParams.default().encoders
-    assert from_toml.specs == load_encoders(HARDWARE_FILE) == default_encoders()
+        joints = tomllib.load(fh)["joint"]
+    specs = tuple(EncoderSpec(**j["encoder"]) for j in joints)
+    assert specs == load_encoders(HARDWARE_FILE) == default_encoders() == EncoderParams().specs
+    assert PlantParams.from_toml().encoders == EncoderParams() == PlantParams.default().encoders
 
 
 def test_dict_round_trip_with_payload() -> None:

@@ -1,4 +1,4 @@
-"""Perturbed plants: ranges read from plant/defaults.toml, draws within them, reproducible, validated."""
+"""Perturbed plants: ranges read from arms/prm2dof.toml, draws within them, reproducible, validated."""
 
 from __future__ import annotations
 
