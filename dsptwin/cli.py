@@ -1,7 +1,8 @@
 """``dsptwin``: one console script with subcommands over firmware, plant, hil and tuning.
 
 Subcommands: ``simulate`` (direct loop), ``tune`` (PSO/DE/GA), ``export-header`` (gains -> C header),
-``hil`` (both nodes over CAN in one process), ``hil-node`` (one node per process), ``bus-load``.
+``hil`` (both nodes over CAN in one process), ``hil-node`` (one node per process), ``bus-load``,
+``campaign`` / ``campaign-report`` (grids of tunes on dask, :mod:`dsptwin.campaign_cli`).
 Angles are printed in degrees, everything inside is SI.
 """
 
@@ -87,6 +88,12 @@ def _option_flags(p: argparse.ArgumentParser) -> None:
                                 f"{o.default:g})")
 
 
+def _plant_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant", type=Path, default=None,
+                   help="the arm and its drives: an arm file (docs/arms.md; default arms/prm2dof.toml, the "
+                        "study's 2-DOF arm)")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     from firmware.registry import controller_names
 
@@ -96,7 +103,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arith", choices=ARITHS, default=None,
                    help="arithmetic (default: the --gains file's, else fixed: IQ); a file for another one is "
                         "refused")
-    p.add_argument("--payload-kg", type=_payload, default=0.0, help="tip payload in kg (default 0)")
+    _plant_flag(p)
+    p.add_argument("--payload-kg", type=_payload, default=None,
+                   help="tip payload in kg (default: the plant file's, 0 for the study's arm)")
     p.add_argument("--seconds", type=_seconds, default=28.0, help="simulated time in s (default 28)")
     p.add_argument("--gains", type=Path, default=None, help="gains file (TOML); default: built-in gains")
     _option_flags(p)
@@ -130,6 +139,33 @@ def _option_values(a: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
+def _plant_params(a: argparse.Namespace) -> Any:
+    """The plant a command runs: ``--plant FILE`` (else the study's arm) with ``--payload-kg`` where given.
+
+    Sets ``a.payload_kg`` to the payload in force, so that the summary states it. A bad file is a ValueError
+    naming the file, the field, the value and the allowed range.
+    """
+    import dataclasses
+
+    from plant.robot import PlantParams
+
+    pp = PlantParams.default() if a.plant is None else _plant_file(a.plant)
+    if a.payload_kg is not None:
+        pp = pp.replace(arm=dataclasses.replace(pp.arm, payload=a.payload_kg))
+    a.payload_kg = pp.arm.payload
+    return pp
+
+
+def _plant_file(path: Path) -> Any:
+    """The plant of arm file ``path`` (ValueError naming the file and what is wrong in it)."""
+    from plant.armfile import ARMS_DIR, plant_params_from_file
+
+    if not path.is_file():
+        shipped = ", ".join(sorted(p.name for p in ARMS_DIR.glob("*.toml")))
+        raise ValueError(f"--plant {path}: no such file (shipped arm files in {ARMS_DIR}: {shipped})")
+    return plant_params_from_file(path)
+
+
 def _identity(fw: Any, gains: np.ndarray, payload_kg: float) -> dict[str, Any]:
     """What every run's summary says about what ran: the same keys in simulate, hil and hil-node."""
     return {"controller": fw.controller, "arith": fw.arith, "payload_kg": payload_kg,
@@ -156,7 +192,6 @@ def _print_summary(title: str, s: dict[str, Any]) -> None:
 
 def cmd_simulate(a: argparse.Namespace) -> int:
     from hil.loop import simulate
-    from plant.robot import PlantParams
     from tuning import report
 
     if a.out:
@@ -164,7 +199,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
         check_writable(a.out, "simulate")
     fw, gains = _firmware(a, a.controller, a.arith)
-    pp = PlantParams.default(payload_kg=a.payload_kg)
+    pp = _plant_params(a)
     trace = simulate(fw, gains, pp, a.seconds)
     extra = _identity(fw, gains, a.payload_kg)
     if a.out:
@@ -184,7 +219,8 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
 #: The tune settings with an option of their own; None (not given) means tune()'s default, or with --resume
 #: the saved value.
-TUNE_SETTINGS = ("optimizer", "particles", "iterations", "seed", "payload_kg", "seconds", "cost")
+TUNE_SETTINGS = ("optimizer", "particles", "iterations", "seed", "payload_kg", "seconds", "cost", "payloads",
+                 "aggregate", "perturb", "perturb_seed")
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
@@ -195,6 +231,9 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
 def _tune_settings(a: argparse.Namespace) -> dict[str, Any]:
     """The :func:`tuning.tune.tune` settings the command line gives (with --resume, compared to the saved)."""
     given = {k: getattr(a, k) for k in TUNE_SETTINGS if getattr(a, k) is not None}
+    if a.plant is not None:  # the file's plant, with --payload-kg where given (tune's plant_params)
+        given["plant_params"] = _plant_params(a)
+        given.pop("payload_kg", None)
     if a.no_screen:
         given["screen"] = False
     if a.resume is None or a.gains is not None:
@@ -321,7 +360,8 @@ def cmd_study(a: argparse.Namespace) -> int:
 
         check_writable(a.out, "study")
     say = (lambda line: None) if (a.quiet or a.json) else (lambda line: print(line, file=sys.stderr))
-    result = run_study(settings, progress=say)
+    plant = None if a.plant is None else _plant_file(a.plant)
+    result = run_study(settings, plant=plant, progress=say)
     summary = write_study_outputs(a.out, result, __version__) if a.out else None
     if a.json:
         from tuning import report
@@ -383,11 +423,10 @@ def _stopped_early(command: str, summary: dict[str, Any]) -> int:
 
 def cmd_hil(a: argparse.Namespace) -> int:
     from hil.canrun import run_can
-    from plant.robot import PlantParams
     from tuning import report
 
     fw, gains = _firmware(a, a.controller, a.arith)
-    pp = PlantParams.default(payload_kg=a.payload_kg)
+    pp = _plant_params(a)
     config = _fault_config(a)
     faults = {"firmware": config, "plant": config} if config is not None else None
     scenario_kwargs: dict[str, Any] = {}
@@ -498,7 +537,6 @@ def _node_trace(role: str, res: Any) -> Any:
 def cmd_hil_node(a: argparse.Namespace) -> int:
     from hil.bus import check_cross_process
     from hil.canrun import run_node
-    from plant.robot import PlantParams
     from tuning import report
 
     check_cross_process(a.interface, a.channel)  # a bus of this process only would wait for a peer in vain
@@ -507,7 +545,7 @@ def cmd_hil_node(a: argparse.Namespace) -> int:
         from hil.files import check_writable
 
         check_writable(a.out, "hil-node")
-    pp = PlantParams.default(payload_kg=a.payload_kg)
+    pp = _plant_params(a)
     res = run_node(a.role, fw, gains, pp, a.seconds, faults=_fault_config(a),
                    startup_timeout_s=a.startup_timeout, peer_timeout_s=a.peer_timeout, **_can_kwargs(a))
     summary = dict(res.summary)
@@ -611,6 +649,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=_iterations, default=None, help="iteration budget (default 100)")
     p.add_argument("--seed", type=_seed, default=None, help="seed (default 1; same seed, same result)")
     p.add_argument("--no-screen", action="store_true", help="do not reject linearised-unstable gains")
+    p.add_argument("--payloads", type=_payload_list, default=None,
+                   help="robust tuning: one gain set for all these tip payloads at once, kg, comma-separated "
+                        "(e.g. 0,0.1,0.2,0.3); --payload-kg is then not used")
+    p.add_argument("--aggregate", choices=("mean", "max"), default=None,
+                   help="robust tuning: a gain set's cost is the mean (default) or the max of its scenario "
+                        "costs")
+    p.add_argument("--perturb-train", dest="perturb", type=_bounded("perturb-train", int, 0, 1000),
+                   default=None, metavar="N",
+                   help="robust tuning over N plants drawn within the plant file's ranges, each at every "
+                        "payload (default 0: the nominal plant)")
+    p.add_argument("--perturb-seed", type=_seed, default=None,
+                   help="seed of the --perturb-train draws (default 0)")
     p.add_argument("--cost", choices=tuple(COST_NAMES), default=None,
                    help="tuning cost: mrse (eq. 28a, default), mae (eq. 28b) or mrse+mae (their sum); "
                         "both MRSE and MAE are always reported")
@@ -649,8 +699,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="reuse gains_<controller>_<arith>.toml from this folder (e.g. an earlier --out) "
                         "instead of tuning")
+    _plant_flag(p)
     p.add_argument("--perturb", type=_perturb, default=0,
-                   help="also evaluate on N plants drawn within plant/defaults.toml's ranges (default 0)")
+                   help="also evaluate on N plants drawn within the ranges of arms/prm2dof.toml (default 0)")
     _option_flags(p)
     p.add_argument("--out", type=Path, default=None,
                    help="directory for results.csv, report.md, figures, gains files, summary.json")
@@ -723,6 +774,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bitrate", type=_bounded("bitrate", int, 10_000, 1_000_000, " bit/s"), default=1_000_000,
                    help="bit rate (default 1 Mbit/s)")
     p.set_defaults(func=cmd_bus_load)
+
+    from dsptwin import campaign_cli  # here, not at the top: it imports this module's argument types
+
+    campaign_cli.register(sub, _HelpFormatter)
     return ap
 
 

@@ -36,7 +36,7 @@ from pathlib import Path
 from safeio import umask
 
 #: The kinds of result folder, one per command that writes one.
-RESULT_KINDS = ("simulate", "tune", "study", "hil", "hil-node")
+RESULT_KINDS = ("simulate", "tune", "study", "hil", "hil-node", "campaign")
 
 #: Name of the marker file inside every result folder.
 MARKER = ".dsptwin-result"

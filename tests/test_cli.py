@@ -231,3 +231,29 @@ def test_every_subcommand_has_a_description_an_example_and_explained_options() -
         assert "dsptwin " + name in (parser.epilog or "") + parser.description, name  # an example
         for action in parser._actions:
             assert action.help, (name, action.dest)
+
+
+def test_plant_file_default_arm_is_the_built_in_plant_bit_for_bit(capsys) -> None:
+    """``--plant arms/prm2dof.toml`` is the default plant: the same run, the same figures to the bit."""
+    from plant.armfile import ARMS_DIR
+
+    arm, runs = str(ARMS_DIR / "prm2dof.toml"), []
+    for extra in ([], ["--plant", arm], ["--payload-kg", "0.2"], ["--plant", arm, "--payload-kg", "0.2"]):
+        assert main(["simulate", "--seconds", "1", "--json", *extra]) == 0
+        runs.append(json.loads(capsys.readouterr().out))
+    assert runs[0]["payload_kg"] == 0.0 and runs[2]["payload_kg"] == 0.2
+    for a, b in ((runs[0], runs[1]), (runs[2], runs[3])):
+        assert {k: a[k] for k in ("mrse_deg", "mae_deg", "max_abs_err_deg", "payload_kg")} == {
+            k: b[k] for k in ("mrse_deg", "mae_deg", "max_abs_err_deg", "payload_kg")}
+
+
+@pytest.mark.parametrize(("plant", "message"), [
+    ("dh3dof.toml", "the 2-DOF plant step needs 2 planar joints"),
+    ("nothere.toml", "nothere.toml: no such file"),
+])
+def test_a_plant_file_the_loop_cannot_run_is_one_line_exit_2(capsys, plant, message) -> None:
+    from plant.armfile import ARMS_DIR
+
+    assert main(["simulate", "--seconds", "1", "--plant", str(ARMS_DIR / plant)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

@@ -7,7 +7,7 @@ MRSE and MAE (eq. 28a, 28b, deg), the end-effector RMSE (mm), the maximum error 
 chattering of the voltages (mean |u(k) - u(k-1)|, averaged over the two motors, V).
 
 Robustness (``perturb > 0``): the evaluation is repeated on ``perturb`` plants whose uncertain parameters are
-drawn within the ranges of ``plant/defaults.toml`` (:mod:`plant.perturb`); per payload the report gives, per
+drawn within the ranges of ``arms/prm2dof.toml`` (:mod:`plant.perturb`); per payload the report gives, per
 controller, the mean and spread of the MRSE and how often it ranks first.
 """
 
@@ -27,6 +27,7 @@ from firmware.registry import BUILTIN_CONTROLLERS, Firmware, controller_names
 from hil.loop import COST_KINDS, Trace, simulate
 from plant.robot import PlantParams
 from tuning import report
+from tuning.tune import with_payload
 
 #: The study's tip payloads (kg).
 STUDY_PAYLOADS_KG = (0.0, 0.1, 0.2, 0.3)
@@ -147,10 +148,6 @@ def result_row(trace: Trace, plant_params: PlantParams) -> dict[str, Any]:
     }
 
 
-def _with_payload(p: PlantParams, payload_kg: float) -> PlantParams:
-    return p.replace(arm=dataclasses.replace(p.arm, payload=payload_kg))
-
-
 def options_for(controller: str, options: dict[str, Any]) -> dict[str, Any]:
     """The subset of ``options`` that ``controller`` has."""
     from firmware.registry import controller_options
@@ -220,7 +217,7 @@ def run_study(settings: StudySettings, plant: PlantParams | None = None,
             tg = _obtain_gains(settings, controller, arith, say)
             gains[(controller, arith)] = tg
             for m in settings.payloads_kg:
-                pp = _with_payload(base, m)
+                pp = with_payload(base, m)
                 trace = simulate(tg.fw, tg.values, pp, settings.seconds)
                 traces[(controller, arith, m)] = trace
                 rows.append(result_row(trace, pp))
@@ -238,7 +235,7 @@ def _perturbed(s: StudySettings, base: PlantParams, gains: dict[tuple[str, str],
     for i, p in enumerate(plants):
         for (controller, arith), tg in gains.items():
             for m in s.payloads_kg:
-                pp = _with_payload(p, m)
+                pp = with_payload(p, m)
                 row = result_row(simulate(tg.fw, tg.values, pp, s.seconds), pp)
                 out.append({"plant": i, "controller": controller, "arith": arith, "payload_kg": m,
                             "mrse_deg": row["mrse_deg"], "mae_deg": row["mae_deg"]})
@@ -393,7 +390,7 @@ def plot_paths(path: Path, result: StudyResult, arith: str) -> None:
     for ax, c in zip(axs[0], ctrls, strict=True):
         for i, m in enumerate(result.settings.payloads_kg):
             tr = result.traces[(c, arith, m)]
-            pp = _with_payload(result.plant, m)
+            pp = with_payload(result.plant, m)
             if i == 0:
                 pd = report.end_effector(tr.q_des, pp.arm)
                 ax.plot(pd[:, 0] * 1e3, pd[:, 1] * 1e3, "k--", lw=1.2, label="desired")
@@ -432,7 +429,7 @@ def conditions(plant: PlantParams) -> list[str]:
         lines.append(f"- [{section}] " + ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"
                                                    for k, v in values.items()))
     lines.append("- the friction, backlash and gear-loss values are estimates (the study gives none): "
-                 "see plant/defaults.toml for each value's source or 'our estimate'")
+                 "see arms/prm2dof.toml for each value's source or 'our estimate'")
     return lines
 
 
@@ -513,7 +510,7 @@ def report_md(result: StudyResult, figures: Sequence[str], version: str) -> str:
     if result.perturb_rows:
         lines += ["## Robustness of the ranking", "",
                   f"The evaluation rerun on {s.perturb} plants drawn within the ranges of "
-                  "plant/defaults.toml (friction, backlash, rotor inertia, motor constants; estimates where "
+                  "arms/prm2dof.toml (friction, backlash, rotor inertia, motor constants; estimates where "
                   "the study gives none).",
                   "", perturb_table(result, markdown=True)]
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]

@@ -15,16 +15,26 @@ cost, the cost counters and the optimiser's checkpoint (see :mod:`tuning.optimiz
 ``summary.json``, plus the state as :data:`STATE_FILE`. :func:`resume_tune` continues it: every setting
 comes from the saved state, a setting given again must equal the saved one (a differing one is refused,
 naming it), and the result is the one the uninterrupted run gives, bit for bit.
+
+Robust tuning. ``tune(..., payloads=(0, 0.1, 0.2, 0.3), aggregate="mean" | "max", perturb=N)`` tunes one
+gain set for several *scenarios* at once: every payload on every plant (the nominal one, or with
+``perturb = N`` the ``N`` plants drawn by :func:`plant.perturb.draw_plants` from ``perturb_seed``). Each
+population is simulated once per scenario, as one batch over the population
+(:func:`hil.loop.simulate_batch` takes one plant per call), and the cost of a gain set is the mean or the
+maximum of its scenario costs; a gain set is screened out when it is linearised-unstable on any scenario.
+One scenario is the plain tune: the same bits as before. The robust settings are part of the saved state
+(only when used, so older state files still resume).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as _dt
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +44,7 @@ import numpy as np
 from firmware.registry import Firmware, make_firmware
 from hil.files import read_marker
 from hil.loop import PENALTY_COST, EarlyStop, cost_kind, simulate, simulate_batch
+from plant.perturb import draw_plants
 from plant.robot import PlantParams
 from tuning import report, screening
 from tuning.gainsfile import save_gains
@@ -59,6 +70,68 @@ STATE_VERSION = 1
 # Options that only spread the evaluations (the result does not depend on them): not part of the settings.
 _SPREAD_OPTIONS = ("executor", "map", "n_chunks", "workers")
 
+#: How the scenario costs of a robust tune combine into one cost per gain set.
+AGGREGATES: dict[str, Callable[..., np.ndarray]] = {"mean": np.mean, "max": np.max}
+
+#: The :func:`tune` keywords of robust tuning, saved among the settings when any differs from its default.
+ROBUST_SETTINGS = {"payloads": None, "aggregate": "mean", "perturb": 0, "perturb_seed": 0}
+
+#: Most scenarios (payloads x plants) one robust tune evaluates per gain set.
+MAX_SCENARIOS = 1000
+
+
+def with_payload(plant_params: PlantParams, payload_kg: float) -> PlantParams:
+    """``plant_params`` with ``payload_kg`` at the tip (validated by the plant's dataclasses)."""
+    return plant_params.replace(arm=dataclasses.replace(plant_params.arm, payload=float(payload_kg)))
+
+
+def scenarios_of(plant_params: PlantParams, payloads: Sequence[float] | None = None, perturb: int = 0,
+                 perturb_seed: int = 0) -> tuple[list[dict[str, Any]], tuple[PlantParams, ...]]:
+    """The scenarios of a (robust) tune: every payload on every plant, plant-major.
+
+    Parameters
+    ----------
+    plant_params : PlantParams
+        The nominal plant; its payload is the only one when ``payloads`` is None.
+    payloads : sequence of float, optional
+        Tip payloads (kg), each in [0, 1].
+    perturb : int
+        0: the nominal plant only; N > 0: the N plants :func:`plant.perturb.draw_plants` draws from
+        ``numpy.random.default_rng(perturb_seed)`` (the nominal plant is not among them).
+    perturb_seed : int
+        Seed of the draws.
+
+    Returns
+    -------
+    labels : list of dict
+        ``{"payload_kg", "plant"}`` per scenario (``plant``: ``"nominal"`` or the draw's index from 0).
+    plants : tuple of PlantParams
+        The scenario plants, in the same order.
+
+    Raises
+    ------
+    ValueError
+        Naming ``payloads``, ``perturb`` or ``perturb_seed`` outside its range, or more than
+        :data:`MAX_SCENARIOS` scenarios.
+    """
+    masses = [plant_params.arm.payload] if payloads is None else list(payloads)
+    if not masses or not all(isinstance(m, int | float | np.floating) and not isinstance(m, bool)
+                             and math.isfinite(m) and 0.0 <= m <= 1.0 for m in masses):
+        raise ValueError(f"payloads = {_short(masses)}: must be a non-empty list of kg, each in [0, 1]")
+    perturb = check_int_range("perturb", perturb, 0, MAX_SCENARIOS)
+    perturb_seed = check_int_range("perturb_seed", perturb_seed, 0, 2**63 - 1)
+    if len(masses) * max(perturb, 1) > MAX_SCENARIOS:
+        raise ValueError(f"payloads x perturb = {len(masses)} x {max(perturb, 1)} scenarios: at most "
+                         f"{MAX_SCENARIOS}")
+    if perturb:
+        bases = [(i, p) for i, p in enumerate(draw_plants(plant_params, perturb,
+                                                          np.random.default_rng(perturb_seed)))]
+    else:
+        bases = [("nominal", plant_params)]
+    labels = [{"payload_kg": float(m), "plant": i} for i, _ in bases for m in masses]
+    plants = tuple(with_payload(p, m) for _, p in bases for m in masses)
+    return labels, plants
+
 
 @dataclass
 class LoopCost:
@@ -69,7 +142,7 @@ class LoopCost:
     fw : Firmware
         The firmware whose gains are tuned.
     plant_params : PlantParams
-        The plant (payload included).
+        The plant (payload included); the only scenario unless ``scenarios`` is given.
     seconds : float
         Simulated time per evaluation (s).
     screen : bool
@@ -83,6 +156,10 @@ class LoopCost:
         the saved ones.
     log : list of tuple
         ``counts`` at the start and after each call (:meth:`counts_at` reads the counts at an iteration).
+    scenarios : tuple of PlantParams
+        The plants of a robust tune (:func:`scenarios_of`); empty: ``(plant_params,)``.
+    aggregate : {"mean", "max"}
+        How the scenario costs of a gain set combine (:data:`AGGREGATES`).
     """
 
     fw: Firmware
@@ -93,9 +170,15 @@ class LoopCost:
     cost: str = "mrse"
     counts: tuple[int, int, int] = (0, 0, 0)  # one assignment per call: never left half-updated
     log: list[tuple[int, int, int]] = field(default_factory=list)
+    scenarios: tuple[PlantParams, ...] = ()
+    aggregate: str = "mean"
 
     def __post_init__(self) -> None:
         self.log = [self.counts]
+        if self.aggregate not in AGGREGATES:
+            raise ValueError(f"aggregate = {self.aggregate!r} is not one of {list(AGGREGATES)}")
+        if not self.scenarios:
+            self.scenarios = (self.plant_params,)
 
     @property
     def n_screened(self) -> int:
@@ -111,15 +194,24 @@ class LoopCost:
         """``counts`` when ``evaluated`` gain sets had been evaluated (the last call ending at or before)."""
         return next((c for c in reversed(self.log) if c[0] <= evaluated), self.log[0])
 
+    def scenario_costs(self, X: np.ndarray) -> np.ndarray:
+        """The cost of every gain set (rows of ``X``) on every scenario, shape (n_scenarios, n).
+
+        Each scenario is one batched run of the whole population; nothing is screened or counted.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return np.stack([simulate_batch(self.fw, X, p, self.seconds, self.early_stop, self.cost).costs
+                         for p in self.scenarios])
+
     def __call__(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
         costs = np.full(X.shape[0], UNSTABLE_COST)
         ok = np.ones(X.shape[0], bool)
         if self.screen:
-            ok = np.array([screening.is_stable(self.fw, row, self.plant_params) for row in X], dtype=bool)
+            ok = np.array([all(screening.is_stable(self.fw, row, p) for p in self.scenarios) for row in X],
+                          dtype=bool)
         if ok.any():
-            res = simulate_batch(self.fw, X[ok], self.plant_params, self.seconds, self.early_stop, self.cost)
-            costs[ok] = res.costs
+            costs[ok] = AGGREGATES[self.aggregate](self.scenario_costs(X[ok]), axis=0)
         n, screened, simulated = self.counts
         self.counts = (n + X.shape[0], screened + int((~ok).sum()), simulated + int(ok.sum()))
         self.log.append(self.counts)
@@ -132,6 +224,9 @@ class TuneResult:
 
     ``state`` is set only for an interrupted run (``result.stop_reason == "interrupted"``): what
     :func:`resume_tune` continues from. ``resumed_at`` is the iteration a resumed run continued after.
+    ``scenarios`` (labels) and ``scenario_plants`` are those of a robust tune (:func:`scenarios_of`), empty
+    for a plain one; ``robust`` holds its settings (``payloads``, ``aggregate``, ``perturb``,
+    ``perturb_seed``) or is empty.
     """
 
     fw: Firmware
@@ -145,6 +240,9 @@ class TuneResult:
     cost: str = "mrse"
     state: dict[str, Any] | None = None
     resumed_at: int | None = None
+    scenarios: list[dict[str, Any]] = field(default_factory=list)
+    scenario_plants: tuple[PlantParams, ...] = ()
+    robust: dict[str, Any] = field(default_factory=dict)
 
     @property
     def interrupted(self) -> bool:
@@ -245,6 +343,7 @@ class TuneState:
                                     "payload_kg", "seconds", "screen", "cost", "firmware_options")}
         kwargs["start_gains"] = np.array(s["start_gains"], dtype=np.float64)
         kwargs["plant_params"] = PlantParams.from_dict(s["plant"])
+        kwargs.update({k: s[k] for k in ROBUST_SETTINGS if k in s})
         kwargs.update(s["optimizer_options"])
         return kwargs
 
@@ -285,7 +384,8 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
          screen: bool = True, callback: Callable[[Progress], Any] | None = None,
          start_gains: np.ndarray | None = None, cost: str = "mrse", plant_params: PlantParams | None = None,
          firmware_options: dict[str, Any] | None = None, resume: TuneState | None = None,
-         **optimizer_options: Any) -> TuneResult:
+         payloads: Sequence[float] | None = None, aggregate: str = "mean", perturb: int = 0,
+         perturb_seed: int = 0, **optimizer_options: Any) -> TuneResult:
     """Tune the gains of one controller on the study's task.
 
     Parameters
@@ -319,6 +419,16 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     resume : TuneState, optional
         Continue this interrupted run (:func:`load_state`); every setting must equal the saved one.
         :func:`resume_tune` fills them in from the state.
+    payloads : sequence of float, optional
+        Robust tuning: tune one gain set for all these tip payloads (kg, each in [0, 1]) at once; the
+        plant's own payload (``payload_kg``) is then not used.
+    aggregate : {"mean", "max"}
+        How the scenario costs of a gain set combine (robust tuning).
+    perturb : int
+        Robust tuning over perturbed plants: 0 (the nominal plant) or the number of plants drawn by
+        :func:`plant.perturb.draw_plants` (0..1000); every payload is run on every drawn plant.
+    perturb_seed : int
+        Seed of the perturbation draws.
     **optimizer_options
         Passed to the optimiser.
 
@@ -338,9 +448,15 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     particles = check_int_range("particles", particles, 2, 1000)
     iterations = check_int_range("iterations", iterations, 1, 100_000)
     cost_kind(cost)  # a bad name fails before any work
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"aggregate = {aggregate!r} is not one of {list(AGGREGATES)}")
     fw = make_firmware(controller, arith, **(firmware_options or {}))
     if plant_params is None:
         plant_params = PlantParams.default(payload_kg=payload_kg)
+    robust = {"payloads": None if payloads is None else [float(m) for m in payloads], "aggregate": aggregate,
+              "perturb": perturb, "perturb_seed": perturb_seed}
+    robust = robust if any(robust[k] != v for k, v in ROBUST_SETTINGS.items()) else {}
+    labels, plants = scenarios_of(plant_params, payloads, perturb, perturb_seed) if robust else ([], ())
     lo, hi = fw.gain_bounds
     bounds = Bounds(lo, hi, names=list(fw.gain_names))
     start = fw.default_gains.copy() if start_gains is None else np.asarray(start_gains, dtype=np.float64)
@@ -351,13 +467,15 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         "screen": bool(screen), "cost": cost, "firmware_options": fw.options, "start_gains": start,
         "plant": plant_params.to_dict(),
         "optimizer_options": {k: v for k, v in optimizer_options.items() if k not in _SPREAD_OPTIONS},
-    })  # fmt: skip
+    } | robust)  # fmt: skip
     if resume is None:
-        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost)
+        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, scenarios=plants,
+                             aggregate=aggregate)
         start_cost = float(loop_cost(start[None, :])[0])
     else:
         resume.check(settings)
-        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, counts=resume.counts)
+        loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, counts=resume.counts,
+                             scenarios=plants, aggregate=aggregate)
         start_cost = resume.start_cost
     size_key = "n_particles" if optimizer == "pso" else "population"
     # The starting gains are one member of the initial population: the result is never worse than them.
@@ -373,7 +491,8 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
                           start_cost=start_cost, seconds=seconds,
                           cost_stats={"screened_out": counts[1], "simulated": counts[2]},
                           date=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), cost=cost,
-                          state=state, resumed_at=None if resume is None else resume.iteration)
+                          state=state, resumed_at=None if resume is None else resume.iteration,
+                          scenarios=labels, scenario_plants=plants, robust=_plain(robust))
 
     try:
         result = minimize(optimizer, loop_cost, bounds, **options)
@@ -503,7 +622,28 @@ def provenance(tr: TuneResult, version: str) -> dict[str, Any]:
         "iterations": int(r.n_iterations), "evaluations": int(r.n_evaluations), "stop_reason": r.stop_reason,
         "payload_kg": tr.plant_params.arm.payload, "seconds": tr.seconds, "date": tr.date,
         "project_version": version,
-    } | ({} if tr.resumed_at is None else {"resumed_at_iteration": tr.resumed_at})
+    } | ({} if tr.resumed_at is None else {"resumed_at_iteration": tr.resumed_at}) | _robust_meta(tr)
+
+
+def _robust_meta(tr: TuneResult) -> dict[str, Any]:
+    """The robust settings of a tune for its provenance (TOML-representable: no None), or {}."""
+    if not tr.robust:
+        return {}
+    payloads = tr.robust["payloads"] or [tr.plant_params.arm.payload]
+    return {"payloads_kg": list(payloads), "aggregate": tr.robust["aggregate"],
+            "perturb_train": tr.robust["perturb"], "perturb_seed": tr.robust["perturb_seed"],
+            "scenarios": len(tr.scenarios)}
+
+
+def scenario_table(tr: TuneResult, gains: np.ndarray | None = None) -> list[dict[str, Any]]:
+    """The cost of ``gains`` (default the best) on every scenario of a robust tune: ``{"payload_kg",
+    "plant", "cost"}`` rows ([] for a plain tune), each scenario a single-plant batch of one row."""
+    if not tr.scenarios:
+        return []
+    x = tr.result.best_x if gains is None else np.asarray(gains, dtype=np.float64)
+    per = LoopCost(tr.fw, tr.plant_params, tr.seconds, cost=tr.cost,
+                   scenarios=tr.scenario_plants).scenario_costs(x[None, :])[:, 0]
+    return [{**label, "cost": float(c)} for label, c in zip(tr.scenarios, per, strict=True)]
 
 
 def write_tune_outputs(out_dir: str | os.PathLike[str], tr: TuneResult, version: str) -> dict[str, Any]:
@@ -542,5 +682,7 @@ def write_tune_outputs(out_dir: str | os.PathLike[str], tr: TuneResult, version:
             "cost_stats": tr.cost_stats,
             "metrics": report.summary(trace, tr.plant_params),
         }
+        if tr.scenarios:
+            summary["scenarios"] = scenario_table(tr)
         report.write_json(tmp / "summary.json", summary)
     return report.json_ready(summary)
