@@ -348,19 +348,39 @@ def _payload_list(text: str) -> tuple[float, ...]:
     return values
 
 
-def cmd_study(a: argparse.Namespace) -> int:
-    from tuning.study import StudySettings, perturb_table, run_study, tables, write_study_outputs
+#: ``dsptwin study`` flags that override an entry of the study file: ``{dest: (table.key, to TOML value)}``.
+STUDY_FLAGS: dict[str, tuple[str, Any]] = {
+    "controllers": ("study.controllers", lambda v: json.dumps(v.split(","))),
+    "arith": ("study.arith", json.dumps), "payloads": ("study.payloads_kg", lambda v: json.dumps(list(v))),
+    "seconds": ("study.seconds", repr), "perturb": ("study.perturb", str),
+    "particles": ("tune.particles", str), "iterations": ("tune.iterations", str), "seed": ("tune.seed", str),
+    "cost": ("tune.cost", json.dumps), "optimizer": ("tune.optimizer", json.dumps),
+}
 
-    settings = StudySettings(
-        controllers=tuple(a.controllers.split(",")), arith=a.arith, payloads_kg=a.payloads,
-        particles=a.particles, iterations=a.iterations, seed=a.seed, cost=a.cost, seconds=a.seconds,
-        gains_dir=a.gains_dir, perturb=a.perturb, options=_option_values(a))
+
+def _study_overrides(a: argparse.Namespace) -> list[str]:
+    """The ``--set`` entries a study's flags stand for (then the explicit ``--set``, which win)."""
+    sets = [f"{key}={to_toml(getattr(a, dest))}" for dest, (key, to_toml) in STUDY_FLAGS.items()
+            if getattr(a, dest) is not None]
+    sets += [f"options.{k}={json.dumps(v)}" for k, v in _option_values(a).items()]
+    if a.plant is not None:
+        sets.append(f"study.arm={json.dumps(str(Path(a.plant).resolve()))}")
+    return sets + list(a.set or ())
+
+
+def cmd_study(a: argparse.Namespace) -> int:
+    from tuning.study import perturb_table, run_study, tables, write_study_outputs
+    from tuning.studyfile import DEFAULT_STUDY, load_study
+
+    study = load_study(a.file if a.file is not None else DEFAULT_STUDY, _study_overrides(a),
+                       gains_dir=a.gains_dir, evaluate_only=a.evaluate_only)
+    settings = study.settings
     if a.out:
         from hil.files import check_writable
 
         check_writable(a.out, "study")
     say = (lambda line: None) if (a.quiet or a.json) else (lambda line: print(line, file=sys.stderr))
-    plant = None if a.plant is None else _plant_file(a.plant)
+    plant = None if study.arm is None else _plant_file(study.arm)
     result = run_study(settings, plant=plant, progress=say)
     summary = write_study_outputs(a.out, result, __version__) if a.out else None
     if a.json:
@@ -374,7 +394,8 @@ def cmd_study(a: argparse.Namespace) -> int:
         print(perturb_table(result))
     print(f"study wall time {result.wall_s:.0f} s")
     if a.out:
-        print(f"results in {a.out}/ (results.csv, report.md, figures, gains files, summary.json)")
+        print(f"results in {a.out}/ (results.csv, metrics.csv, report.md, figures, gains files, "
+              "summary.json)")
     return 0
 
 
@@ -678,30 +699,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tune, payload_kg=None, seconds=None)
 
     p = sub.add_parser(
-        "study", help="the study's experiment: tune each controller at no load, run it at every payload",
-        description="Tune PID, FLIC and SMC by PSO at no load (or reuse gains files), run each at 0, 100, "
-                    "200 and 300 g, and print the results like a paper's tables (rows = payload, columns = "
-                    "controller). Example: dsptwin study --out runs/study  (default budget 30 x 100; "
-                    "--perturb 20 reruns the evaluation on 20 perturbed plants).")
-    p.add_argument("--controllers", default="pid,flic,smc",
-                   help="comma-separated registered controllers (default: the study's pid,flic,smc)")
-    p.add_argument("--arith", choices=("fixed", "float", "both"), default="fixed",
-                   help="firmware arithmetic (default fixed: IQ)")
-    p.add_argument("--payloads", type=_payload_list, default=(0.0, 0.1, 0.2, 0.3),
-                   help="tip payloads in kg, comma-separated (default 0,0.1,0.2,0.3)")
-    p.add_argument("--particles", type=_particles, default=30,
-                   help="PSO swarm size per controller (default 30)")
-    p.add_argument("--iterations", type=_iterations, default=100,
-                   help="PSO iterations per controller (default 100)")
-    p.add_argument("--seed", type=_seed, default=1, help="seed of PSO (and, +1, of the perturbed plants)")
-    p.add_argument("--cost", choices=COST_NAMES, default="mrse", help="tuning cost (default mrse)")
-    p.add_argument("--seconds", type=_seconds, default=28.0, help="simulated time per run (default 28 s)")
+        "study", help="run a study file: tune each controller at no load, run every case at every payload",
+        description="Run a study file (studies/*.toml, default the 2-DOF study: tune PID, FLIC and SMC by "
+                    "PSO at no load, or reuse gains files, run each at 0, 100, 200 and 300 g) and print the "
+                    "results like a paper's tables (rows = payload, columns = case). Writes results.csv, "
+                    "metrics.csv (case, metric, value), report.md and figures with --out. Example: dsptwin "
+                    "study --out runs/study  (default budget 30 x 100; --perturb 20 reruns the evaluation "
+                    "on 20 perturbed plants; --set tune.particles=10 changes one entry of the file).")
+    p.add_argument("file", nargs="?", type=Path, default=None,
+                   help="study file (studies/*.toml; default studies/prm2dof.toml, the 2-DOF study)")
+    p.add_argument("--evaluate-only", action="store_true",
+                   help="run only the study file's named gain sets, as given: no tuning")
+    p.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE",
+                   help="change one entry of the study file for this run, e.g. --set tune.particles=10 "
+                        "(repeatable; wins over the flags below)")
+    p.add_argument("--controllers", default=None,
+                   help="comma-separated registered controllers (default: the study file's)")
+    p.add_argument("--arith", choices=("fixed", "float", "both"), default=None,
+                   help="firmware arithmetic (default: the study file's; the 2-DOF study: fixed, IQ)")
+    p.add_argument("--payloads", type=_payload_list, default=None,
+                   help="tip payloads in kg, comma-separated (default: the study file's, 0,0.1,0.2,0.3)")
+    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default=None,
+                   help="tuning optimiser (default: the study file's, pso)")
+    p.add_argument("--particles", type=_particles, default=None,
+                   help="population per controller (default: the study file's, 30)")
+    p.add_argument("--iterations", type=_iterations, default=None,
+                   help="iterations per controller (default: the study file's, 100)")
+    p.add_argument("--seed", type=_seed, default=None,
+                   help="seed of the optimiser (and, +1, of the perturbed plants; default: the file's, 1)")
+    p.add_argument("--cost", choices=COST_NAMES, default=None, help="tuning cost (default: the file's, mrse)")
+    p.add_argument("--seconds", type=_seconds, default=None,
+                   help="simulated time per run (default: the file's, 28 s)")
     p.add_argument("--gains-dir", type=Path, default=None,
                    help="reuse gains_<controller>_<arith>.toml from this folder (e.g. an earlier --out) "
                         "instead of tuning")
     _plant_flag(p)
-    p.add_argument("--perturb", type=_perturb, default=0,
-                   help="also evaluate on N plants drawn within the ranges of arms/prm2dof.toml (default 0)")
+    p.add_argument("--perturb", type=_perturb, default=None,
+                   help="also evaluate on N plants drawn within the arm file's ranges (default: the "
+                        "file's, 0)")
     _option_flags(p)
     p.add_argument("--out", type=Path, default=None,
                    help="directory for results.csv, report.md, figures, gains files, summary.json")

@@ -33,8 +33,62 @@ from tuning.tune import with_payload
 STUDY_PAYLOADS_KG = (0.0, 0.1, 0.2, 0.3)
 #: Columns of ``results.csv`` and keys of each ``--json`` row, in order.
 RESULT_COLUMNS = ("controller", "arith", "payload_kg", "mrse_deg", "mae_deg", "rmse_ee_mm",
-                  "max_abs_err_j1_deg", "max_abs_err_j2_deg", "chattering_v")
+                  "max_abs_err_j1_deg", "max_abs_err_j2_deg", "chattering_v", "case")
+#: The metrics of a run (the figures of ``results.csv``), what a study file's ``metrics`` may name.
+METRICS = RESULT_COLUMNS[3:-1]
 ARITH_CHOICES = ("fixed", "float", "both")
+
+
+@dataclass(frozen=True)
+class GainSet:
+    """A named gain set of a study, run as given (e.g. the gains a reference publishes).
+
+    Attributes
+    ----------
+    name : str
+        The case name in tables and ``metrics.csv``.
+    controller : str
+        A registered controller.
+    gains : dict
+        SI gains by the controller's gain names (every one of them).
+    arith : str or None
+        ``"fixed"`` or ``"float"``; None runs it in each arithmetic of the study.
+    options : dict
+        Controller options of this set (the study's options apply where it sets none).
+    source : str
+        Where the gains come from (the report says it).
+    """
+
+    name: str
+    controller: str
+    gains: dict[str, float]
+    arith: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def values(self, fw: Firmware) -> np.ndarray:
+        """The gains in ``fw.gain_names`` order (ValueError naming a missing or unknown gain)."""
+        missing = [n for n in fw.gain_names if n not in self.gains]
+        unknown = [n for n in self.gains if n not in fw.gain_names]
+        if missing or unknown:
+            raise ValueError(f"gain set {self.name!r}: {fw.controller} has the gains {list(fw.gain_names)}; "
+                             f"missing {missing}, unknown {unknown}")
+        return np.array([float(self.gains[n]) for n in fw.gain_names])
+
+
+@dataclass(frozen=True)
+class Case:
+    """One gain set the study runs at every payload: a tuned one or a named :class:`GainSet`.
+
+    ``label`` heads its column in the tables (the controller for a tuned case), ``stem`` names its files.
+    """
+
+    name: str
+    label: str
+    controller: str
+    arith: str
+    stem: str
+    gain_set: GainSet | None = field(default=None, compare=False)  # names are unique: hash by them
 
 
 @dataclass(frozen=True)
@@ -64,6 +118,16 @@ class StudySettings:
     options : dict
         Controller options applied to every controller that has them (e.g. ``{"phi": 0.5}``,
         ``{"feedforward": False}``); a gains file's own options are overridden by these.
+    optimizer : str
+        The tuner's optimiser (:data:`tuning.optimizer.METHODS`).
+    gain_sets : tuple of GainSet
+        Named gain sets run as given, beside the tuned ones.
+    evaluate_only : bool
+        Run only the named gain sets: no tuning.
+    title : str
+        The report's title.
+    metrics : tuple of str
+        The metrics ``metrics.csv`` reports (of :data:`METRICS`).
     """
 
     controllers: tuple[str, ...] = BUILTIN_CONTROLLERS  # the study compares its three
@@ -77,6 +141,11 @@ class StudySettings:
     gains_dir: Path | None = None
     perturb: int = 0
     options: dict[str, Any] = field(default_factory=dict)
+    optimizer: str = "pso"
+    gain_sets: tuple[GainSet, ...] = ()
+    evaluate_only: bool = False
+    title: str = "The 2-DOF arm study, reproduced on the twin"
+    metrics: tuple[str, ...] = METRICS
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in controller_names()]
@@ -100,6 +169,38 @@ class StudySettings:
                                  f"{list(self.controllers)}; their options: {sorted(known)}")
         if self.gains_dir is not None and not Path(self.gains_dir).is_dir():
             raise ValueError(f"gains_dir = {str(self.gains_dir)!r} is not a folder")
+        from tuning.optimizer import METHODS
+
+        if self.optimizer not in METHODS:
+            raise ValueError(f"optimizer = {self.optimizer!r} is not one of {list(METHODS)}")
+        bad = [m for m in self.metrics if m not in METRICS]
+        if bad or not self.metrics:
+            raise ValueError(f"metrics = {list(self.metrics)!r}: each must be one of {list(METRICS)}")
+        names = [g.name for g in self.gain_sets]
+        for g in self.gain_sets:
+            if g.controller not in controller_names():
+                raise ValueError(f"gain set {g.name!r}: controller = {g.controller!r} is not one of "
+                                 f"{list(controller_names())}")
+            if g.arith is not None and g.arith not in ("fixed", "float"):
+                raise ValueError(f"gain set {g.name!r}: arith = {g.arith!r} is not one of ['fixed', 'float']")
+            if names.count(g.name) > 1:
+                raise ValueError(f"gain set name {g.name!r} appears twice")
+        if self.evaluate_only and not self.gain_sets:
+            raise ValueError("evaluate_only: this study has no named gain sets to run")
+
+    def cases(self) -> list[Case]:
+        """Every case the study runs, per arithmetic: the tuned controllers, then the named gain sets."""
+        several = len(self.ariths) > 1
+        out = []
+        for arith in self.ariths:
+            if not self.evaluate_only:
+                out += [Case(f"{self.optimizer}-{c}" + (f"-{arith}" if several else ""), c.upper(), c, arith,
+                             f"{c}_{arith}") for c in self.controllers]
+            for g in self.gain_sets:
+                if g.arith in (None, arith):
+                    name = g.name + (f"-{arith}" if several and g.arith is None else "")
+                    out.append(Case(name, name, g.controller, arith, name, g))
+        return out
 
     @property
     def ariths(self) -> tuple[str, ...]:
@@ -118,12 +219,12 @@ class TunedGains:
 
 @dataclass
 class StudyResult:
-    """Everything a study produced (see :func:`run_study`)."""
+    """Everything a study produced (see :func:`run_study`); ``traces`` are keyed ``(case name, payload)``."""
 
     settings: StudySettings
-    gains: dict[tuple[str, str], TunedGains]
+    gains: dict[Case, TunedGains]
     rows: list[dict[str, Any]]
-    traces: dict[tuple[str, str, float], Trace]
+    traces: dict[tuple[str, float], Trace]
     plant: PlantParams
     perturb_rows: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
@@ -134,7 +235,7 @@ def gains_file_name(controller: str, arith: str) -> str:
     return f"gains_{controller}_{arith}.toml"
 
 
-def result_row(trace: Trace, plant_params: PlantParams) -> dict[str, Any]:
+def result_row(trace: Trace, plant_params: PlantParams, case: str = "") -> dict[str, Any]:
     """One ``results.csv`` row of a run (metrics of the measured angles; NaN for a run stopped early)."""
     m = report.trace_metrics(trace, plant_params)
     done = trace.stop_reason == "completed"
@@ -144,7 +245,7 @@ def result_row(trace: Trace, plant_params: PlantParams) -> dict[str, Any]:
         "payload_kg": float(plant_params.arm.payload),
         "mrse_deg": value(m.mrse_deg), "mae_deg": value(m.mae_deg), "rmse_ee_mm": value(m.rmse_ee_mm),
         "max_abs_err_j1_deg": value(m.max_abs_err_deg[0]), "max_abs_err_j2_deg": value(m.max_abs_err_deg[1]),
-        "chattering_v": value(np.mean(m.chattering_v)),
+        "chattering_v": value(np.mean(m.chattering_v)), "case": case,
     }
 
 
@@ -156,11 +257,19 @@ def options_for(controller: str, options: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in options.items() if k in names}
 
 
-def _obtain_gains(s: StudySettings, controller: str, arith: str,
-                  progress: Callable[[str], None]) -> TunedGains:
+def _obtain_gains(s: StudySettings, case: Case, progress: Callable[[str], None]) -> TunedGains:
+    from firmware.registry import make_firmware
     from tuning.gainsfile import load_firmware_gains
 
+    controller, arith = case.controller, case.arith
     overrides = options_for(controller, s.options)
+    if case.gain_set is not None:
+        g = case.gain_set
+        fw = make_firmware(controller, arith, **{**overrides, **g.options})
+        values = g.values(fw)
+        fw.encode_gains(values)  # a gain outside its range is named here, before any run
+        progress(f"{case.name}: gains as given ({g.source or 'the study file'})")
+        return TunedGains(fw, values, {"source": g.source or "study file", "gain_set": g.name})
     if s.gains_dir is not None:
         path = Path(s.gains_dir) / gains_file_name(controller, arith)
         if not path.is_file():
@@ -175,7 +284,7 @@ def _obtain_gains(s: StudySettings, controller: str, arith: str,
     from tuning.tune import provenance, tune
 
     t0 = time.perf_counter()
-    tr = tune(controller, arith, "pso", s.particles, s.iterations, s.seed, 0.0, s.seconds, cost=s.cost,
+    tr = tune(controller, arith, s.optimizer, s.particles, s.iterations, s.seed, 0.0, s.seconds, cost=s.cost,
               firmware_options=overrides)
     fw = tr.fw
     meta = provenance(tr, version("dsptwin"))
@@ -209,36 +318,35 @@ def run_study(settings: StudySettings, plant: PlantParams | None = None,
     say = progress or (lambda _line: None)
     t0 = time.perf_counter()
     base = plant or PlantParams.default()
-    gains: dict[tuple[str, str], TunedGains] = {}
+    gains: dict[Case, TunedGains] = {}
     rows: list[dict[str, Any]] = []
-    traces: dict[tuple[str, str, float], Trace] = {}
-    for arith in settings.ariths:
-        for controller in settings.controllers:
-            tg = _obtain_gains(settings, controller, arith, say)
-            gains[(controller, arith)] = tg
-            for m in settings.payloads_kg:
-                pp = with_payload(base, m)
-                trace = simulate(tg.fw, tg.values, pp, settings.seconds)
-                traces[(controller, arith, m)] = trace
-                rows.append(result_row(trace, pp))
+    traces: dict[tuple[str, float], Trace] = {}
+    for case in settings.cases():
+        tg = _obtain_gains(settings, case, say)
+        gains[case] = tg
+        for m in settings.payloads_kg:
+            pp = with_payload(base, m)
+            trace = simulate(tg.fw, tg.values, pp, settings.seconds)
+            traces[(case.name, m)] = trace
+            rows.append(result_row(trace, pp, case.name))
     perturb_rows = _perturbed(settings, base, gains, say) if settings.perturb else []
     return StudyResult(settings, gains, rows, traces, base, perturb_rows, time.perf_counter() - t0)
 
 
-def _perturbed(s: StudySettings, base: PlantParams, gains: dict[tuple[str, str], TunedGains],
+def _perturbed(s: StudySettings, base: PlantParams, gains: dict[Case, TunedGains],
                say: Callable[[str], None]) -> list[dict[str, Any]]:
-    """Rows ``(plant, controller, arith, payload_kg, mrse_deg, mae_deg)`` on ``s.perturb`` drawn plants."""
+    """Rows ``(plant, controller, arith, payload_kg, mrse_deg, mae_deg, case)`` on ``s.perturb`` plants."""
     from plant.perturb import draw_plants
 
     plants = draw_plants(base, s.perturb, np.random.default_rng(s.seed + 1))
     out = []
     for i, p in enumerate(plants):
-        for (controller, arith), tg in gains.items():
+        for case, tg in gains.items():
             for m in s.payloads_kg:
                 pp = with_payload(p, m)
                 row = result_row(simulate(tg.fw, tg.values, pp, s.seconds), pp)
-                out.append({"plant": i, "controller": controller, "arith": arith, "payload_kg": m,
-                            "mrse_deg": row["mrse_deg"], "mae_deg": row["mae_deg"]})
+                out.append({"plant": i, "controller": case.controller, "arith": case.arith, "payload_kg": m,
+                            "mrse_deg": row["mrse_deg"], "mae_deg": row["mae_deg"], "case": case.name})
         say(f"perturbed plant {i + 1}/{len(plants)} evaluated")
     return out
 
@@ -250,23 +358,26 @@ def perturb_summary(result: StudyResult) -> list[dict[str, Any]]:
     """
     rows = result.perturb_rows
     out = []
-    ctrls = result.settings.controllers
     for arith in result.settings.ariths:
+        cases = _cases_of(result, arith)
+        ctrls = [c.name for c in cases]
         for m in result.settings.payloads_kg:
             table = {c: {} for c in ctrls}
             for r in rows:
                 if r["arith"] == arith and r["payload_kg"] == m:
-                    table[r["controller"]][r["plant"]] = r["mrse_deg"]
+                    table[r["case"]][r["plant"]] = r["mrse_deg"]
             plants = sorted(set().union(*(t.keys() for t in table.values())))
             wins = dict.fromkeys(ctrls, 0)
             for i in plants:
                 scores = {c: table[c].get(i, math.nan) for c in ctrls}
                 best = min(ctrls, key=lambda c: (math.isnan(scores[c]), scores[c]))
                 wins[best] += 1
-            for c in ctrls:
+            for case in cases:
+                c = case.name
                 v = np.array([table[c][i] for i in plants])
                 ok = v[np.isfinite(v)]
-                out.append({"arith": arith, "payload_kg": m, "controller": c, "plants": len(plants),
+                out.append({"arith": arith, "payload_kg": m, "controller": case.controller, "case": c,
+                            "plants": len(plants),
                             "mrse_mean_deg": float(ok.mean()) if ok.size else math.nan,
                             "mrse_std_deg": float(ok.std()) if ok.size else math.nan,
                             "stopped_early": int(v.size - ok.size),
@@ -283,15 +394,20 @@ TABLES = (("mrse_deg", "MRSE [deg]", "{:.4f}"), ("mae_deg", "MAE [deg]", "{:.4f}
           ("chattering_v", "chattering, mean |du| [V]", "{:.4f}"))
 
 
+def _cases_of(result: StudyResult, arith: str) -> list[Case]:
+    return [c for c in result.gains if c.arith == arith]
+
+
 def tables(result: StudyResult, markdown: bool = False) -> str:
-    """The results laid out like a paper's table: rows = payload, columns = controller, one per metric."""
-    ctrls = result.settings.controllers
-    by = {(r["controller"], r["arith"], r["payload_kg"]): r for r in result.rows}
+    """The results laid out like a paper's table: rows = payload, columns = case (the tuned controllers,
+    then the named gain sets), one table per metric."""
+    by = {(r["case"], r["payload_kg"]): r for r in result.rows}
     blocks = []
     for arith in result.settings.ariths:
+        cases = _cases_of(result, arith)
         for key, title, fmt in TABLES:
-            head = ["payload [g]", *[c.upper() for c in ctrls]]
-            body = [[f"{1000 * m:.0f}", *[_cell(by[(c, arith, m)][key], fmt) for c in ctrls]]
+            head = ["payload [g]", *[c.label for c in cases]]
+            body = [[f"{1000 * m:.0f}", *[_cell(by[(c.name, m)][key], fmt) for c in cases]]
                     for m in result.settings.payloads_kg]
             blocks.append(_render(f"{title}, {arith} point" if arith == "fixed" else f"{title}, float32",
                                   head, body, markdown))
@@ -315,18 +431,18 @@ def _render(title: str, head: list[str], body: list[list[str]], markdown: bool) 
 def perturb_table(result: StudyResult, markdown: bool = False) -> str:
     """Per payload: MRSE mean +- std over the perturbed plants and rank-1 frequency, per controller."""
     summ = perturb_summary(result)
-    ctrls = result.settings.controllers
     blocks = []
     for arith in result.settings.ariths:
-        head = ["payload [g]", *[f"{c.upper()} MRSE [deg]" for c in ctrls],
-                *[f"{c.upper()} first" for c in ctrls]]
+        cases = _cases_of(result, arith)
+        head = ["payload [g]", *[f"{c.label} MRSE [deg]" for c in cases],
+                *[f"{c.label} first" for c in cases]]
         body = []
         for m in result.settings.payloads_kg:
-            cells = {r["controller"]: r for r in summ if r["arith"] == arith and r["payload_kg"] == m}
+            cells = {r["case"]: r for r in summ if r["arith"] == arith and r["payload_kg"] == m}
             body.append([f"{1000 * m:.0f}",
-                         *[f"{cells[c]['mrse_mean_deg']:.4f} +- {cells[c]['mrse_std_deg']:.4f}"
-                           for c in ctrls],
-                         *[f"{cells[c]['ranked_first']}/{cells[c]['plants']}" for c in ctrls]])
+                         *[f"{cells[c.name]['mrse_mean_deg']:.4f} +- {cells[c.name]['mrse_std_deg']:.4f}"
+                           for c in cases],
+                         *[f"{cells[c.name]['ranked_first']}/{cells[c.name]['plants']}" for c in cases]])
         blocks.append(_render(f"{result.settings.perturb} perturbed plants, {arith}", head, body, markdown))
     return "\n".join(blocks)
 
@@ -361,12 +477,12 @@ def _finish(fig, legend_ax, path: Path, title: str) -> None:
     _plt().close(fig)
 
 
-def plot_joints(path: Path, result: StudyResult, controller: str, arith: str) -> None:
+def plot_joints(path: Path, result: StudyResult, case: Case) -> None:
     """Desired vs measured joint angles (top) and joint errors (bottom) over time, every payload."""
     plt = _plt()
     fig, axs = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
     for i, m in enumerate(result.settings.payloads_kg):
-        tr = result.traces[(controller, arith, m)]
+        tr = result.traces[(case.name, m)]
         for j in range(2):
             if i == 0:
                 axs[0, j].plot(tr.t, np.degrees(tr.q_des[:, j]), "k--", lw=1.2, label="desired")
@@ -379,37 +495,37 @@ def plot_joints(path: Path, result: StudyResult, controller: str, arith: str) ->
         for a in axs[:, j]:
             a.grid(alpha=0.3)
     axs[1, 0].legend(fontsize=7)
-    _finish(fig, axs[0, 0], path, f"{controller.upper()} ({arith}): joint angles and errors at every payload")
+    _finish(fig, axs[0, 0], path, f"{case.label} ({case.arith}): joint angles and errors at every payload")
 
 
 def plot_paths(path: Path, result: StudyResult, arith: str) -> None:
-    """End-effector path (true tip) against the desired circle, one panel per controller."""
+    """End-effector path (true tip) against the desired circle, one panel per case."""
     plt = _plt()
-    ctrls = result.settings.controllers
-    fig, axs = plt.subplots(1, len(ctrls), figsize=(4.2 * len(ctrls), 4.4), squeeze=False)
-    for ax, c in zip(axs[0], ctrls, strict=True):
+    cases = _cases_of(result, arith)
+    fig, axs = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 4.4), squeeze=False)
+    for ax, c in zip(axs[0], cases, strict=True):
         for i, m in enumerate(result.settings.payloads_kg):
-            tr = result.traces[(c, arith, m)]
+            tr = result.traces[(c.name, m)]
             pp = with_payload(result.plant, m)
             if i == 0:
                 pd = report.end_effector(tr.q_des, pp.arm)
                 ax.plot(pd[:, 0] * 1e3, pd[:, 1] * 1e3, "k--", lw=1.2, label="desired")
             pa = report.end_effector(tr.q_true, pp.arm)
             ax.plot(pa[:, 0] * 1e3, pa[:, 1] * 1e3, f"C{i}", lw=0.7, label=f"{1000 * m:.0f} g")
-        ax.set(xlabel="x [mm]", ylabel="y [mm]", title=c.upper(), aspect="equal")
+        ax.set(xlabel="x [mm]", ylabel="y [mm]", title=c.label, aspect="equal")
         ax.grid(alpha=0.3)
     _finish(fig, axs[0, 0], path, f"End-effector path ({arith}), true tip position")
 
 
 def plot_error_vs_payload(path: Path, result: StudyResult, arith: str) -> None:
-    """MRSE and MAE against the payload, one line per controller."""
+    """MRSE and MAE against the payload, one line per case."""
     plt = _plt()
     fig, axs = plt.subplots(1, 2, figsize=(10, 4))
     ms = np.array(result.settings.payloads_kg) * 1000
     for k, (key, label) in enumerate((("mrse_deg", "MRSE [deg]"), ("mae_deg", "MAE [deg]"))):
-        for c in result.settings.controllers:
-            v = [r[key] for r in result.rows if r["controller"] == c and r["arith"] == arith]
-            axs[k].plot(ms, v, "o-", label=c.upper())
+        for c in _cases_of(result, arith):
+            v = [r[key] for r in result.rows if r["case"] == c.name]
+            axs[k].plot(ms, v, "o-", label=c.label)
         axs[k].set(xlabel="payload [g]", ylabel=label, xticks=ms)
         axs[k].grid(alpha=0.3)
     _finish(fig, axs[0], path, f"Tracking error vs payload ({arith})")
@@ -433,37 +549,61 @@ def conditions(plant: PlantParams) -> list[str]:
     return lines
 
 
+def metrics_rows(result: StudyResult) -> list[dict[str, Any]]:
+    """``metrics.csv`` in long format: ``case, metric, value``, one row per case and metric of
+    ``settings.metrics``. With more than one payload the metric names it: ``mrse_deg@300g``."""
+    several = len(result.settings.payloads_kg) > 1
+    out = []
+    for r in result.rows:
+        at = f"@{1000 * r['payload_kg']:.0f}g" if several else ""
+        out += [{"case": r["case"], "metric": f"{m}{at}", "value": r[m]} for m in result.settings.metrics]
+    return out
+
+
+def _gains_key(case: Case) -> str:
+    """The case's key in ``summary.json``'s gains: ``controller/arith`` for a tuned one, else its name."""
+    return f"{case.controller}/{case.arith}" if case.gain_set is None else case.name
+
+
+def _gains_file(case: Case) -> str:
+    if case.gain_set is None:
+        return gains_file_name(case.controller, case.arith)
+    return f"gains_{case.name}.toml"
+
+
 def write_study_outputs(out_dir: str | Path, result: StudyResult, version: str) -> dict[str, Any]:
-    """Write results.csv, gains files, figures, report.md (and perturb.csv) atomically; return the summary."""
+    """Write results.csv, metrics.csv, gains files, figures, report.md (and perturb.csv) atomically; return
+    the summary."""
     from tuning.gainsfile import save_gains
 
     s = result.settings
     summary: dict[str, Any] = {
         "rows": [{k: r[k] for k in RESULT_COLUMNS} for r in result.rows],
         "settings": {**dataclasses.asdict(s), "gains_dir": str(s.gains_dir) if s.gains_dir else None},
-        "gains": {f"{c}/{a}": {"values": dict(zip(tg.fw.gain_names, map(float, tg.values), strict=True)),
-                               "meta": tg.meta} for (c, a), tg in result.gains.items()},
+        "gains": {_gains_key(c): {"values": dict(zip(tg.fw.gain_names, map(float, tg.values), strict=True)),
+                                  "meta": tg.meta, "case": c.name} for c, tg in result.gains.items()},
         "wall_s": result.wall_s, "project_version": version,
     }
     if result.perturb_rows:
         summary["perturb"] = perturb_summary(result)
     with report.atomic_dir(out_dir, "study") as tmp:
         _write_csv(tmp / "results.csv", result.rows, RESULT_COLUMNS)
-        for (c, a), tg in result.gains.items():
-            save_gains(tmp / gains_file_name(c, a), c, a, tg.fw.gain_names, tg.values,
+        _write_csv(tmp / "metrics.csv", metrics_rows(result), ("case", "metric", "value"))
+        for c, tg in result.gains.items():
+            save_gains(tmp / _gains_file(c), c.controller, c.arith, tg.fw.gain_names, tg.values,
                        {k: v for k, v in tg.meta.items() if v is not None}, options=tg.fw.options)
         figs = []
         for a in s.ariths:
-            for c in s.controllers:
-                figs.append(f"joints_{c}_{a}.png")
-                plot_joints(tmp / figs[-1], result, c, a)
+            for c in _cases_of(result, a):
+                figs.append(f"joints_{c.stem}.png")
+                plot_joints(tmp / figs[-1], result, c)
             figs.append(f"path_{a}.png")
             plot_paths(tmp / figs[-1], result, a)
             figs.append(f"error_vs_payload_{a}.png")
             plot_error_vs_payload(tmp / figs[-1], result, a)
         if result.perturb_rows:
             _write_csv(tmp / "perturb.csv", result.perturb_rows,
-                       ("plant", "controller", "arith", "payload_kg", "mrse_deg", "mae_deg"))
+                       ("plant", "controller", "arith", "payload_kg", "mrse_deg", "mae_deg", "case"))
         (tmp / "report.md").write_text(report_md(result, figs, version), encoding="utf-8")
         report.write_json(tmp / "summary.json", summary)
     return report.json_ready(summary)
@@ -473,24 +613,29 @@ def _limit_table(result: StudyResult) -> str:
     """Periods each motor spent at its driver current limit, per run (Markdown)."""
     head = ["controller", "arith", *[f"{1000 * m:.0f} g" for m in result.settings.payloads_kg]]
     body = []
-    for (c, a), _ in result.gains.items():
+    for c in result.gains:
         cells = []
         for m in result.settings.payloads_kg:
-            lim = result.traces[(c, a, m)].meta.get("current_limit", {})
+            lim = result.traces[(c.name, m)].meta.get("current_limit", {})
             cells.append(" / ".join(str(n) for n in lim.get("periods_at_limit", [])))
-        body.append([c.upper(), a, *cells])
+        body.append([c.label, c.arith, *cells])
     return _render("Periods at the driver current limit (motor 1 / motor 2)", head, body, True)
 
 
 def report_md(result: StudyResult, figures: Sequence[str], version: str) -> str:
     """The one-page report: settings, conditions, tables, figures."""
     s = result.settings
-    how = (f"gains read from `{s.gains_dir}`" if s.gains_dir else
-           f"each controller tuned by PSO ({s.particles} particles x {s.iterations} iterations, "
-           f"seed {s.seed}, "
-           f"cost {s.cost.upper()}) at no load")
+    if s.evaluate_only:
+        how = "the named gain sets run as given (no tuning)"
+    elif s.gains_dir:
+        how = f"gains read from `{s.gains_dir}`"
+    else:
+        how = (f"each controller tuned by {s.optimizer.upper()} ({s.particles} particles x {s.iterations} "
+               f"iterations, seed {s.seed}, cost {s.cost.upper()}) at no load")
+    if s.gain_sets and not s.evaluate_only:
+        how += ", with the named gain sets run as given beside them"
     lines = [
-        "# The 2-DOF arm study, reproduced on the twin", "",
+        f"# {s.title}", "",
         f"dsptwin {version}; {how}; then run unchanged at "
         + ", ".join(f"{1000 * m:.0f} g" for m in s.payloads_kg) + f" on the {s.seconds:g} s circle task "
         f"(arith: {s.arith}). Wall time {result.wall_s:.0f} s.", "",
@@ -500,12 +645,14 @@ def report_md(result: StudyResult, figures: Sequence[str], version: str) -> str:
         "## Conditions in force", "", *conditions(result.plant), "",
         "## Gains", "",
     ]
-    for (c, a), tg in result.gains.items():
+    for c, tg in result.gains.items():
         vals = ", ".join(f"{n} = {v:.5g}" for n, v in zip(tg.fw.gain_names, tg.values, strict=True))
         pos = tg.meta.get("position_in_bounds")
         where = ("; position in bounds " + ", ".join(f"{p:.2f}" for p in pos)) if pos else ""
         opts = ", ".join(f"{k} = {v}" for k, v in tg.fw.options.items())
-        lines.append(f"- {c.upper()} ({a}): {vals}{where}; options: {opts}")
+        gs = c.gain_set
+        src = f" ({c.controller}; {gs.source})" if gs is not None and gs.source else ""
+        lines.append(f"- {c.label}{src} ({c.arith}): {vals}{where}; options: {opts}")
     lines += ["", "## Results", "", tables(result, markdown=True), _limit_table(result)]
     if result.perturb_rows:
         lines += ["## Robustness of the ranking", "",
