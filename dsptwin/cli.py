@@ -583,7 +583,14 @@ def cmd_hil_node(a: argparse.Namespace) -> int:
 def cmd_bus_load(a: argparse.Namespace) -> int:
     from hil.busload import report
 
-    print(report(a.bitrate))
+    n_joints = None
+    if a.plant is not None:
+        from plant.armfile import load_arm
+
+        if not a.plant.is_file():
+            raise ValueError(f"--plant {a.plant}: no such file")
+        n_joints = load_arm(a.plant).n_joints
+    print(report(a.bitrate, n_joints))
     return 0
 
 
@@ -804,10 +811,13 @@ def build_parser() -> argparse.ArgumentParser:
         "bus-load", help="print the protocol's bus load (worst-case bit stuffing)",
         formatter_class=_HelpFormatter,
         description="Bits per frame (classic CAN, 11-bit IDs, worst-case stuffing) times the frame rates of "
-                    "the protocol, as a fraction of the bit rate.",
-        epilog="example:\n  dsptwin bus-load --bitrate 500000")
+                    "the protocol, as a fraction of the bit rate; with --plant, of the protocol for that "
+                    "arm's joints (two joints per encoder and per PWM frame, hil/dbcgen.py).",
+        epilog="examples:\n  dsptwin bus-load --bitrate 500000\n  dsptwin bus-load --plant arms/dh3dof.toml")
     p.add_argument("--bitrate", type=_bounded("bitrate", int, 10_000, 1_000_000, " bit/s"), default=1_000_000,
                    help="bit rate (default 1 Mbit/s)")
+    p.add_argument("--plant", type=Path, default=None,
+                   help="arm file: the load of the protocol for its number of joints (default: 2 joints)")
     p.set_defaults(func=cmd_bus_load)
 
     from dsptwin import campaign_cli  # here, not at the top: it imports this module's argument types

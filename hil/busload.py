@@ -6,13 +6,16 @@ A classic data frame with an ``n``-byte payload has ``47 + 8 n`` bits (11-bit ID
 then every four, so ``floor((s - 1) / 4)`` stuff bits for ``s`` stuffable bits: 135 bits for an 8-byte
 standard frame, 160 for an extended one.
 
-``python -m hil.busload`` prints the load of the protocol of ``hil/dsptwin.dbc`` at 1 Mbit/s.
+``python -m hil.busload`` prints the load of the protocol of ``hil/dsptwin.dbc`` at 1 Mbit/s; :func:`report`
+with ``n_joints`` gives the load of the protocol of an arm with that many joints (:mod:`hil.dbcgen`).
 """
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Iterable
+
+from cantools.database.can import Database
 
 from hil.protocol import load_database
 
@@ -55,9 +58,11 @@ def bus_load(frames: Iterable[tuple[int, float]], bitrate: float = BITRATE, exte
     return sum(frame_bits(d, extended) * r for d, r in frames) / bitrate
 
 
-def protocol_frames() -> dict[str, tuple[int, float]]:
-    """``{name: (dlc, rate_hz)}`` of the cyclic frames of the DBC (rate from ``GenMsgCycleTime``, ms)."""
-    return {m.name: (m.length, 1000.0 / m.cycle_time) for m in load_database().messages if m.cycle_time}
+def protocol_frames(db: Database | None = None) -> dict[str, tuple[int, float]]:
+    """``{name: (dlc, rate_hz)}`` of the cyclic frames of ``db`` (default the DBC; rate from
+    ``GenMsgCycleTime``, ms)."""
+    db = load_database() if db is None else db
+    return {m.name: (m.length, 1000.0 / m.cycle_time) for m in db.messages if m.cycle_time}
 
 
 def measured_load(bits_by_dlc: dict[int, int], seconds: float, bitrate: float = BITRATE) -> float:
@@ -67,14 +72,21 @@ def measured_load(bits_by_dlc: dict[int, int], seconds: float, bitrate: float = 
     return sum(frame_bits(d) * n for d, n in bits_by_dlc.items()) / (bitrate * seconds)
 
 
-def report(bitrate: float = BITRATE) -> str:
-    """Human-readable bus load of the protocol."""
-    frames = protocol_frames()
-    lines = [f"bus load at {bitrate / 1e6:g} Mbit/s, worst-case bit stuffing:"]
+def report(bitrate: float = BITRATE, n_joints: int | None = None) -> str:
+    """Human-readable bus load of the protocol (of an arm of ``n_joints`` joints; default the DBC's 2)."""
+    if n_joints is None:
+        frames, what = protocol_frames(), ""
+    else:
+        from hil.dbcgen import build_database
+
+        frames, what = protocol_frames(build_database(n_joints)), f", {n_joints} joints"
+    lines = [f"bus load at {bitrate / 1e6:g} Mbit/s{what}, worst-case bit stuffing:"]
     for name, (dlc, rate) in frames.items():
         b = frame_bits(dlc)
         lines.append(f"  {name:8s} DLC {dlc}  {b:3d} bit  {rate:7.1f} Hz  {100 * b * rate / bitrate:6.2f} %")
-    lines.append(f"  total {100 * bus_load(frames.values(), bitrate):.2f} %")
+    total = bus_load(frames.values(), bitrate)
+    verdict = "fits" if total <= 1.0 else "does NOT fit: use a higher bit rate or fewer frames"
+    lines.append(f"  total {100 * total:.2f} % ({verdict})")
     return "\n".join(lines)
 
 

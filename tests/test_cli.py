@@ -257,3 +257,13 @@ def test_a_plant_file_the_loop_cannot_run_is_one_line_exit_2(capsys, plant, mess
     assert main(["simulate", "--seconds", "1", "--plant", str(ARMS_DIR / plant)]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_bus_load_of_a_three_joint_arm_is_reported_and_judged(capsys) -> None:
+    from plant.armfile import ARMS_DIR
+
+    assert main(["bus-load", "--plant", str(ARMS_DIR / "dh3dof.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "3 joints" in out and "ENCODER2" in out and "PWM2" in out and "total 50.11 % (fits)" in out
+    assert main(["bus-load", "--plant", str(ARMS_DIR / "dh3dof.toml"), "--bitrate", "500000"]) == 0
+    assert "does NOT fit" in capsys.readouterr().out

@@ -46,6 +46,42 @@ def test_committed_dbc_is_what_the_script_generates(tmp_path: Path) -> None:
     assert out.read_text() == DBC_PATH.read_text()
 
 
+@pytest.mark.parametrize("n_joints", [1, 3, 4, 5])
+def test_the_protocol_of_n_joints_has_two_joints_per_frame(tmp_path: Path, n_joints: int) -> None:
+    from hil.busload import bus_load, frame_bits, protocol_frames
+    from hil.dbcgen import build_database
+
+    db = build_database(n_joints)
+    k = -(-n_joints // 2)
+    names = [m.name for m in db.messages]
+    assert names == ["CLEAR_FAULT", *[f"ENCODER{i + 1}" if i else "ENCODER" for i in range(k)],
+                     *[f"PWM{i + 1}" if i else "PWM" for i in range(k)], "STATUS"]
+    for m in db.messages:
+        used = sorted(b for s in m.signals for b in range(s.start, s.start + s.length))
+        assert len(used) == len(set(used)) and used[-1] < 8 * m.length
+        assert m.get_signal_by_name("Checksum").start == 8 * (m.length - 1) and m.frame_id <= STATUS_ID
+    counts = {s.name for m in db.messages if m.name.startswith("ENCODER") for s in m.signals}
+    assert {f"Count{j + 1}" for j in range(n_joints)} <= counts
+    assert f"Count{n_joints + 1}" not in counts and f"Cmp{n_joints}" in {
+        s.name for m in db.messages for s in m.signals}
+    # what a standard tool reads back, and the load it means: k encoder and k PWM frames at 1 kHz
+    path = tmp_path / "n.dbc"
+    path.write_text(db.as_dbc_string())
+    again = cantools.database.load_file(str(path))
+    assert [m.name for m in again.messages] == names
+    expect = k * (frame_bits(8) + frame_bits(6)) * 1000 + frame_bits(6) * 10
+    assert bus_load(protocol_frames(again).values()) == pytest.approx(expect / 1e6, rel=1e-12)
+
+
+def test_the_two_joint_protocol_is_the_shipped_dbc_and_n_is_range_checked() -> None:
+    from hil.dbcgen import MAX_JOINTS, build_database
+
+    assert build_database(2).as_dbc_string().replace("\r\n", "\n") == DBC_PATH.read_text()
+    for bad in (0, MAX_JOINTS + 1, 2.0):
+        with pytest.raises(ValueError, match="n_joints = .* is outside the allowed range"):
+            build_database(bad)
+
+
 def test_layout_classic_can() -> None:
     db = load_database()
     ids = {m.name: m.frame_id for m in db.messages}
