@@ -20,9 +20,13 @@ import numpy as np
 
 from dsptwin import __version__
 from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES
+from tuning.optimizer import METHODS
 
+#: The extra of pyproject.toml that installs an optional package a command may need.
+EXTRAS = {"distributed": "dist", "dask": "dist", "pyarrow": "dist", "msgpack": "can", "serial": "can"}
 COST_NAMES = ("mrse", "mae", "mrse+mae")  # hil.loop.COST_KINDS, without importing numba at start-up
 ARITHS = ("fixed", "float")
+AGGREGATE_NAMES = ("mean", "max")  # tuning.tune.AGGREGATES, without importing numba at start-up
 
 
 def _bounded(name: str, kind: type, lo: float, hi: float, unit: str = "") -> Any:
@@ -145,13 +149,12 @@ def _plant_params(a: argparse.Namespace) -> Any:
     Sets ``a.payload_kg`` to the payload in force, so that the summary states it. A bad file is a ValueError
     naming the file, the field, the value and the allowed range.
     """
-    import dataclasses
-
     from plant.robot import PlantParams
+    from tuning.tune import with_payload
 
     pp = PlantParams.default() if a.plant is None else _plant_file(a.plant)
     if a.payload_kg is not None:
-        pp = pp.replace(arm=dataclasses.replace(pp.arm, payload=a.payload_kg))
+        pp = with_payload(pp, a.payload_kg)
     a.payload_kg = pp.arm.payload
     return pp
 
@@ -234,6 +237,13 @@ def _tune_settings(a: argparse.Namespace) -> dict[str, Any]:
     if a.plant is not None:  # the file's plant, with --payload-kg where given (tune's plant_params)
         given["plant_params"] = _plant_params(a)
         given.pop("payload_kg", None)
+        if getattr(a, "perturb", None):
+            from plant.perturb import perturbation_ranges
+
+            if perturbation_ranges(a.plant) != perturbation_ranges():
+                raise ValueError(f"--perturb-train with --plant {a.plant}: the file states other "
+                                 "perturbation ranges than arms/prm2dof.toml, and tune draws within those of "
+                                 "arms/prm2dof.toml only (not supported yet)")
     if a.no_screen:
         given["screen"] = False
     if a.resume is None or a.gains is not None:
@@ -380,8 +390,12 @@ def cmd_study(a: argparse.Namespace) -> int:
 
         check_writable(a.out, "study")
     say = (lambda line: None) if (a.quiet or a.json) else (lambda line: print(line, file=sys.stderr))
-    plant = None if study.arm is None else _plant_file(study.arm)
-    result = run_study(settings, plant=plant, progress=say)
+    plant, ranges = None, None
+    if study.arm is not None:
+        from plant.perturb import perturbation_ranges
+
+        plant, ranges = _plant_file(study.arm), perturbation_ranges(study.arm)
+    result = run_study(settings, plant=plant, progress=say, ranges=ranges)
     summary = write_study_outputs(a.out, result, __version__) if a.out else None
     if a.json:
         from tuning import report
@@ -671,7 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
                "  dsptwin tune --controller pid --particles 30 --iterations 100 --out runs/tune-pid\n"
                "  dsptwin tune --controller smc --optimizer de --cost mae --seed 2 --quiet --json")
     _common(p)
-    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default=None,
+    p.add_argument("--optimizer", choices=METHODS, default=None,
                    help="optimiser: pso (default, the study's), de or ga (comparators)")
     p.add_argument("--particles", type=_particles, default=None, help="swarm / population size (default 30)")
     p.add_argument("--iterations", type=_iterations, default=None, help="iteration budget (default 100)")
@@ -680,7 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payloads", type=_payload_list, default=None,
                    help="robust tuning: one gain set for all these tip payloads at once, kg, comma-separated "
                         "(e.g. 0,0.1,0.2,0.3); --payload-kg is then not used")
-    p.add_argument("--aggregate", choices=("mean", "max"), default=None,
+    p.add_argument("--aggregate", choices=AGGREGATE_NAMES, default=None,
                    help="robust tuning: a gain set's cost is the mean (default) or the max of its scenario "
                         "costs")
     p.add_argument("--perturb-train", dest="perturb", type=_bounded("perturb-train", int, 0, 1000),
@@ -726,7 +740,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="firmware arithmetic (default: the study file's; the 2-DOF study: fixed, IQ)")
     p.add_argument("--payloads", type=_payload_list, default=None,
                    help="tip payloads in kg, comma-separated (default: the study file's, 0,0.1,0.2,0.3)")
-    p.add_argument("--optimizer", choices=("pso", "de", "ga"), default=None,
+    p.add_argument("--optimizer", choices=METHODS, default=None,
                    help="tuning optimiser (default: the study file's, pso)")
     p.add_argument("--particles", type=_particles, default=None,
                    help="population per controller (default: the study file's, 30)")
@@ -834,6 +848,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(a.func(a) or 0)
     except (ValueError, OSError, TimeoutError) as exc:  # bad input, unreadable file, absent CAN peer
         print(f"dsptwin {a.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional dependency of this command (pyproject's extras)
+        extra = EXTRAS.get((exc.name or "").split(".")[0])
+        hint = f": pip install -e '.[{extra}]'" if extra else ""
+        print(f"dsptwin {a.command}: error: this needs the package {exc.name!r}, which is not "
+              f"installed{hint}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C outside a loop that reports its partial run (start-up, writing)
         print(f"dsptwin {a.command}: interrupted", file=sys.stderr)

@@ -57,7 +57,7 @@ Formats (see :mod:`firmware.qformats`): ``x`` Q24 (``e Q24 * fK_p Q16 >> 16``), 
 State per joint (``cs[j * NPJ + ...]``): ``X_I`` (V, Q20), ``X_EPREV`` (rad, Q24), ``X_D`` (rad/s, Q20),
 ``X_PRIMED`` (0/1). Gains per joint (``gains[j * NGJ + ...]``): ``G_FKP`` (1/rad, Q16), ``G_FKD`` (1, Q16),
 ``G_FKIDT`` (V/rad per tick, Q24), ``G_FA`` (Q24), ``G_FB`` (1/s, Q16), ``G_FF`` (feed-forward flag 0/1, Q0).
-Options of :func:`encode_gains`: :data:`OPTIONS`.
+Options: ``SPEC.options``.
 All of it is declared once, in :data:`SPEC` (:mod:`firmware.spec`).
 """
 

@@ -74,6 +74,7 @@ from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_BRAKE, DRIVE_COAST, DRIVE_
  QM_Q1, QM_Q2, OUT_V1, OUT_V2) = range(14)
 N_REF = 10
 N_ISR = 14
+N_JOINTS = 2  # the joints this ISR serves (its eQEP, ePWM, reference and record layouts)
 
 (SYS_K, SYS_STATE, SYS_FAULT, SYS_MISS, SYS_OVERRUN, SYS_CLEAR, SYS_C1, SYS_C2, SYS_CLEAR_REFUSED,
  SYS_SAFE) = range(10)

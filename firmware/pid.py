@@ -29,7 +29,7 @@ Per joint, one call = one period ``dt`` (1 ms)::
 State per joint (``ctrl_state[j * NPJ + ...]``, dtype of the arithmetic): ``X_I`` (V, Q20), ``X_EPREV``
 (rad, Q24), ``X_D`` (rad/s, Q20), ``X_PRIMED`` (0/1). Gains per joint (``gains[j * NGJ + ...]``): ``G_KP``
 (V/rad, Q16), ``G_KIDT`` (V/rad per tick, Q24), ``G_KD`` (V s/rad, Q16), ``G_FA`` (Q24), ``G_FB`` (1/s, Q16),
-``G_FF`` (feed-forward flag 0/1, Q0). Options of :func:`encode_gains`: :data:`OPTIONS`. All of it is
+``G_FF`` (feed-forward flag 0/1, Q0). Options: ``SPEC.options``. All of it is
 declared once, in :data:`SPEC` (:mod:`firmware.spec`); the C layout header ``firmware/c/pid_layout.h`` is
 generated from it.
 """

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -51,10 +52,16 @@ def _load() -> dict[str, ControllerSpec]:
         for name in BUILTIN_CONTROLLERS:
             _SPECS.setdefault(name, importlib.import_module(f"firmware.{name}").SPEC)
         for ep in entry_points(group=ENTRY_POINT_GROUP):
-            spec = ep.load()
+            try:
+                spec = ep.load()
+            except Exception as exc:  # a broken plug-in must not break every command: left out, said why
+                warnings.warn(f"controller entry point {ep.name!r} ({ep.value}) does not load and is left "
+                              f"out: {type(exc).__name__}: {exc}", stacklevel=2)
+                continue
             if not isinstance(spec, ControllerSpec) or spec.name != ep.name:
-                raise ValueError(f"entry point {ep.name!r} of {ENTRY_POINT_GROUP!r} ({ep.value}) must be a "
-                                 f"ControllerSpec named {ep.name!r}")
+                warnings.warn(f"controller entry point {ep.name!r} ({ep.value}) is not a ControllerSpec "
+                              f"named {ep.name!r}: left out", stacklevel=2)
+                continue
             _SPECS.setdefault(spec.name, spec)
         _LOADED = True
     return _SPECS
@@ -197,6 +204,9 @@ def make_firmware(controller: str, arith: str, **options: Any) -> Firmware:
     """
     A = _arith.get(arith)
     spec = get_spec(controller)
+    if spec.n_joints != _isr.N_JOINTS:
+        raise ValueError(f"controller {controller!r} serves {spec.n_joints} joints; the ISR serves "
+                         f"{_isr.N_JOINTS} (an N-joint firmware is not built yet)")
     resolved = spec.resolve_options(options)
     key = (controller, arith, tuple(resolved.items()))
     if key not in _CACHE:

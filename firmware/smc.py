@@ -55,7 +55,7 @@ function Q20; voltages Q20; ``tau_L`` Q20 N m. Products: ``e Q24 * S1 Q16 >> 20`
 
 State per joint (``cs[j * NPJ + ...]``): ``X_EPREV`` (rad, Q24), ``X_D`` (z2, Q20), ``X_PRIMED`` (0/1),
 ``X_SIG`` (last sigma, Q20), ``X_UC`` (last u_c, Q20 V). Reset state: all zeros (bumpless: the first call
-after a reset takes ``e_{k-1} = e_k``). Options of :func:`encode_gains`: :data:`OPTIONS` (no feed-forward
+after a reset takes ``e_{k-1} = e_k``). Options: ``SPEC.options`` (no feed-forward
 switch: ``u_eq`` is the SMC's own model term, not an add-on).
 """
 

@@ -296,7 +296,7 @@ class ControllerSpec:
 
     @functools.cached_property
     def default_gains(self) -> np.ndarray:
-        """Default SI gains in :attr:`gain_names` order (a fresh read-only array)."""
+        """Default SI gains in :attr:`gain_names` order (read-only; copy it to change it)."""
         return _frozen([g.default[j] for j in range(self.n_joints) for g in self.gains])
 
     @functools.cached_property
@@ -328,14 +328,6 @@ class ControllerSpec:
     def n_gains(self) -> int:
         """Length of the encoded gain array (all joints)."""
         return self.n_joints * self.ngj
-
-    def state_indices(self) -> tuple[int, ...]:
-        """Index of each :attr:`state` entry inside a joint's block (``X_A, X_B = spec.state_indices()``)."""
-        return tuple(range(self.npj))
-
-    def gain_indices(self) -> tuple[int, ...]:
-        """Index of each :attr:`encoded` entry inside a joint's block."""
-        return tuple(range(self.ngj))
 
     @functools.cached_property
     def encoded_layout(self) -> tuple[tuple[str, int], ...]:

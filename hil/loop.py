@@ -48,6 +48,7 @@ from firmware.isr import (
 from firmware.kernel import closure_kernel
 from firmware.layout import Layout
 from firmware.registry import Firmware
+from firmware.spec import DT_S
 from plant.robot import (
     S_ILIM1,
     S_ILIM2,
@@ -278,7 +279,7 @@ def _packed(plant_params: PlantParams) -> np.ndarray:
 
 
 def check_board(plant_params: PlantParams) -> None:
-    """ValueError unless the plant's encoders are the ones the firmware was built for.
+    """ValueError unless the plant's encoders and control period are the ones the firmware was built for.
 
     The firmware's eQEP constants come from the hardware file (:mod:`hardware`); a plant whose encoders sit
     elsewhere or have other line counts is another board, and running this firmware on it would be
@@ -289,6 +290,9 @@ def check_board(plant_params: PlantParams) -> None:
     if tuple(plant) != tuple(board):
         raise ValueError(f"PlantParams.encoders = {list(plant)} differ from the encoders the firmware is "
                          f"built for ({list(board)}, hardware/prm2dof.toml)")
+    if plant_params.dt != DT_S:  # the ISR's period: its filters, integrators and trajectory assume it
+        raise ValueError(f"PlantParams.dt = {plant_params.dt} s differs from the firmware's control period "
+                         f"{DT_S} s (the ISR runs every 1 ms); set [plant] dt = {DT_S} in the arm file")
 
 
 def cost_kind(cost: str) -> int:

@@ -52,6 +52,7 @@ from firmware.peripherals import ENCODER_PLACE, GEAR, RAD_PER_COUNT, V_SUPPLY
 from firmware.registry import Firmware
 from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_COAST, DRIVE_NAMES, safe_drive
 from hil.faults import SensorFaults
+from hil.loop import check_board
 from hil.protocol import (
     CLEAR_FAULT_ID,
     CLEAR_KEY,
@@ -325,6 +326,7 @@ class PlantNode:
         self.tbprd = int(tbprd)
         self.inv_tbprd = 1.0 / self.tbprd  # the direct loop multiplies by 1/TBPRD: same bits
         self.state = initial_state(params)
+        check_board(params)  # the plant the firmware image was built for: its encoders, its 1 ms period
         self.pcoef = pack(params)
         self.counts = np.zeros(2, np.int64)
         self.rx = Receiver(db, accept=("PWM", "STATUS"), ignore=("ENCODER", "CLEAR_FAULT"), tick_s=self.dt,

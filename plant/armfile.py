@@ -7,8 +7,10 @@ gravity; docs/arms.md describes every field with its unit. :func:`load_arm` read
 ``joint[2].gear.ratio`` (joints counted from 1, as everywhere in the house), the value and the allowed range;
 an unknown key is refused with the closest allowed one).
 
-The study's 2-DOF arm is ``arms/prm2dof.toml``, the one statement of the default plant's numbers and of
-their perturbation ranges (``<key>_range`` beside a value, read by :mod:`plant.perturb`).
+The study's 2-DOF arm is ``arms/prm2dof.toml``: the default plant's numbers with their sources, and their
+perturbation ranges (``<key>_range`` beside a value, read by :mod:`plant.perturb`). The dataclass defaults
+of :mod:`plant.robot` repeat the numbers for code that builds a plant without a file; a test checks that
+the two agree.
 :meth:`ArmModel.to_plant_params` turns a 2-joint planar arm into the :class:`plant.robot.PlantParams` of the
 2-DOF plant step; :func:`plant_params_from_file` reads either an arm file or the plant-parameter format of
 :meth:`plant.robot.PlantParams.from_dict` (sections ``[motor1]``, ``[arm]``, ...).

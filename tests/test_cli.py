@@ -207,6 +207,10 @@ def test_cli_cost_choices_are_the_loops_cost_kinds() -> None:
     from hil.loop import COST_KINDS
 
     assert COST_NAMES == tuple(COST_KINDS)  # stated twice only so that --help needs no numba import
+    from dsptwin.cli import AGGREGATE_NAMES
+    from tuning.tune import AGGREGATES
+
+    assert AGGREGATE_NAMES == tuple(AGGREGATES)
 
 
 def test_hil_json_shares_the_vocabulary_and_its_bus_load_follows_the_bitrate(

@@ -63,7 +63,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from distributed import WorkerPlugin
+
+try:
+    from distributed import WorkerPlugin
+except ModuleNotFoundError:  # running needs the dist extra (cluster_client says so); reading results does not
+    WorkerPlugin = object
 
 from hil.files import MARKER, MARKER_VERSION, OutDirError, read_marker
 from hil.names import did_you_mean
@@ -351,14 +355,47 @@ class CampaignSpec:
         for value in {*grid.get("plant", []), fixed.get("plant", "default")}:
             if value != "default":
                 spec._plants[value] = spec._load_plant(value, label)
+        if spec._plants and any([*grid.get("perturb", []), fixed.get("perturb", 0)]):
+            spec._check_perturbable(label)
         return spec
+
+    def _plant_file(self, value: str) -> Path:
+        base = Path(".") if self.path is None else self.path.parent
+        return Path(value) if Path(value).is_absolute() else base / value
+
+    def _check_perturbable(self, label: str) -> None:
+        """Perturbed draws use arms/prm2dof.toml's ranges: refuse a plant file that states other ones."""
+        from plant.perturb import perturbation_ranges
+
+        for value in self._plants:
+            if perturbation_ranges(self._plant_file(value)) != perturbation_ranges():
+                raise ValueError(f"{label}: plant = {value!r} with perturb: its file states other "
+                                 "perturbation ranges than arms/prm2dof.toml, and campaigns draw within "
+                                 "those of arms/prm2dof.toml only (not supported yet)")
+
+    def saved_text(self) -> str:
+        """The campaign file as saved in its folder: plant files by absolute path, so that ``--resume`` and
+        ``campaign-report`` find them from there (job ids count a plant file by its content)."""
+        if not self._plants:
+            return self.text
+        import tomli_w
+
+        data = tomllib.loads(self.text)
+
+        def absolute(v: str) -> str:
+            return v if v == "default" else str(self._plant_file(v).resolve())
+
+        for table in ("grid", "tune"):
+            if "plant" in data.get(table, {}):
+                v = data[table]["plant"]
+                data[table]["plant"] = [absolute(x) for x in v] if isinstance(v, list) else absolute(v)
+        return tomli_w.dumps(data)
 
     def _load_plant(self, value: str, label: str) -> tuple[str, dict[str, Any]]:
         """(SHA-256 of the file, its parameters) of a ``plant`` value; ValueError naming it."""
         from plant.armfile import plant_params_from_file
 
-        base = Path(".") if self.path is None else self.path.parent
-        file = Path(value) if Path(value).is_absolute() else base / value
+        file = self._plant_file(value)
         where = f"{label}: plant = {value!r}"
         try:
             raw = file.read_bytes()
@@ -801,7 +838,11 @@ def cluster_client(scheduler: str | None = None, n_workers: int | None = None) -
     """
     import logging
 
-    from distributed import Client, LocalCluster
+    try:
+        from distributed import Client, LocalCluster
+    except ModuleNotFoundError:
+        raise ValueError("campaigns run on dask.distributed, which is not installed: "
+                         "pip install -e '.[dist]'") from None
 
     if scheduler is not None:
         with Client(scheduler, timeout="20s") as client:
@@ -881,7 +922,7 @@ def run_campaign(spec: CampaignSpec, folder: str | os.PathLike[str], *, resume: 
     todo = [j for j in jobs if j.id not in finished]
     result = CampaignResult(folder=path, total=len(jobs), skipped=len(jobs) - len(todo))
     path.mkdir(parents=True, exist_ok=True)
-    atomic_write(path / SPEC_FILE, spec.text)
+    atomic_write(path / SPEC_FILE, spec.saved_text())
     mark(path, [SPEC_FILE])
     if result.skipped:
         say(f"campaign: {result.skipped} of {len(jobs)} jobs already in {TABLE_FILE}, skipped")

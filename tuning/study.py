@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ RESULT_COLUMNS = ("controller", "arith", "payload_kg", "mrse_deg", "mae_deg", "r
 #: The metrics of a run (the figures of ``results.csv``), what a study file's ``metrics`` may name.
 METRICS = RESULT_COLUMNS[3:-1]
 ARITH_CHOICES = ("fixed", "float", "both")
+_CASE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*\Z")
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,8 @@ class StudySettings:
             raise ValueError(f"metrics = {list(self.metrics)!r}: each must be one of {list(METRICS)}")
         names = [g.name for g in self.gain_sets]
         for g in self.gain_sets:
+            if not _CASE_NAME.match(g.name):
+                raise ValueError(f"gain set name {g.name!r}: use letters, digits and _ . + - (names files)")
             if g.controller not in controller_names():
                 raise ValueError(f"gain set {g.name!r}: controller = {g.controller!r} is not one of "
                                  f"{list(controller_names())}")
@@ -187,6 +191,12 @@ class StudySettings:
                 raise ValueError(f"gain set name {g.name!r} appears twice")
         if self.evaluate_only and not self.gain_sets:
             raise ValueError("evaluate_only: this study has no named gain sets to run")
+        cases = self.cases()
+        for what, keys in (("case name", [c.name for c in cases]), ("file name", [c.stem for c in cases])):
+            twice = sorted({k for k in keys if keys.count(k) > 1})
+            if twice:
+                raise ValueError(f"gain sets: the {what}s {twice} appear twice among the cases "
+                                 f"{[c.name for c in cases]}; rename the gain set")
 
     def cases(self) -> list[Case]:
         """Every case the study runs, per arithmetic: the tuned controllers, then the named gain sets."""
@@ -257,7 +267,8 @@ def options_for(controller: str, options: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in options.items() if k in names}
 
 
-def _obtain_gains(s: StudySettings, case: Case, progress: Callable[[str], None]) -> TunedGains:
+def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams,
+                  progress: Callable[[str], None]) -> TunedGains:
     from firmware.registry import make_firmware
     from tuning.gainsfile import load_firmware_gains
 
@@ -285,7 +296,7 @@ def _obtain_gains(s: StudySettings, case: Case, progress: Callable[[str], None])
 
     t0 = time.perf_counter()
     tr = tune(controller, arith, s.optimizer, s.particles, s.iterations, s.seed, 0.0, s.seconds, cost=s.cost,
-              firmware_options=overrides)
+              firmware_options=overrides, plant_params=with_payload(plant, 0.0))  # tuned at no load
     fw = tr.fw
     meta = provenance(tr, version("dsptwin"))
     meta["start_cost"] = tr.start_cost
@@ -299,7 +310,8 @@ def _obtain_gains(s: StudySettings, case: Case, progress: Callable[[str], None])
 
 
 def run_study(settings: StudySettings, plant: PlantParams | None = None,
-              progress: Callable[[str], None] | None = None) -> StudyResult:
+              progress: Callable[[str], None] | None = None,
+              ranges: dict[str, dict[str, Any]] | None = None) -> StudyResult:
     """Tune (or load) every controller, then evaluate each at every payload (and on perturbed plants).
 
     Parameters
@@ -307,9 +319,13 @@ def run_study(settings: StudySettings, plant: PlantParams | None = None,
     settings : StudySettings
         What to run.
     plant : PlantParams, optional
-        The nominal plant (payload ignored: each run sets its own); default the study's plant.
+        The nominal plant (payload ignored: each run sets its own); default the study's plant. The
+        controllers are tuned on it at no load.
     progress : callable, optional
         Called with one line of text per finished step.
+    ranges : dict, optional
+        The perturbation ranges of the plant's arm file (:func:`plant.perturb.perturbation_ranges`);
+        default those of ``arms/prm2dof.toml``.
 
     Returns
     -------
@@ -322,23 +338,23 @@ def run_study(settings: StudySettings, plant: PlantParams | None = None,
     rows: list[dict[str, Any]] = []
     traces: dict[tuple[str, float], Trace] = {}
     for case in settings.cases():
-        tg = _obtain_gains(settings, case, say)
+        tg = _obtain_gains(settings, case, base, say)
         gains[case] = tg
         for m in settings.payloads_kg:
             pp = with_payload(base, m)
             trace = simulate(tg.fw, tg.values, pp, settings.seconds)
             traces[(case.name, m)] = trace
             rows.append(result_row(trace, pp, case.name))
-    perturb_rows = _perturbed(settings, base, gains, say) if settings.perturb else []
+    perturb_rows = _perturbed(settings, base, gains, ranges, say) if settings.perturb else []
     return StudyResult(settings, gains, rows, traces, base, perturb_rows, time.perf_counter() - t0)
 
 
 def _perturbed(s: StudySettings, base: PlantParams, gains: dict[Case, TunedGains],
-               say: Callable[[str], None]) -> list[dict[str, Any]]:
+               ranges: dict[str, dict[str, Any]] | None, say: Callable[[str], None]) -> list[dict[str, Any]]:
     """Rows ``(plant, controller, arith, payload_kg, mrse_deg, mae_deg, case)`` on ``s.perturb`` plants."""
     from plant.perturb import draw_plants
 
-    plants = draw_plants(base, s.perturb, np.random.default_rng(s.seed + 1))
+    plants = draw_plants(base, s.perturb, np.random.default_rng(s.seed + 1), ranges)
     out = []
     for i, p in enumerate(plants):
         for case, tg in gains.items():

@@ -66,3 +66,30 @@ def test_a_malformed_spec_is_refused_naming_the_field(changes, message) -> None:
 def test_unknown_controllers_name_the_registered_ones() -> None:
     with pytest.raises(ValueError, match=r"controller = 'lqr' is not one of \['flic', 'pid', 'smc'"):
         registry.get_spec("lqr")
+
+
+def test_a_spec_for_other_than_the_isrs_joints_is_refused_before_a_build() -> None:
+    three = dataclasses.replace(pid.SPEC, name="pid3", n_joints=3,
+                                gains=tuple(dataclasses.replace(g, default=g.default + g.default[-1:])
+                                            for g in pid.SPEC.gains))
+    registry.register_controller(three)
+    try:
+        with pytest.raises(ValueError, match="serves 3 joints; the ISR serves 2"):
+            registry.make_firmware("pid3", "fixed")
+    finally:
+        registry.unregister_controller("pid3")
+
+
+def test_a_broken_controller_plug_in_is_left_out_with_a_warning(monkeypatch) -> None:
+    class Broken:
+        name, value = "bad", "nowhere:SPEC"
+
+        def load(self):
+            raise ImportError("no module named nowhere")
+
+    monkeypatch.setattr(registry, "entry_points", lambda group: [Broken()])
+    monkeypatch.setattr(registry, "_LOADED", False)
+    monkeypatch.setattr(registry, "_SPECS", {})
+    with pytest.warns(UserWarning, match="'bad' .* does not load and is left out"):
+        names = registry.controller_names()
+    assert names == registry.BUILTIN_CONTROLLERS

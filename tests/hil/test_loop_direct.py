@@ -75,3 +75,17 @@ def test_compiled_equals_interpreted(arith: str) -> None:
         return json.loads(out.stdout)
 
     assert run("1") == run("0")
+
+
+def test_a_plant_at_another_period_than_the_isr_is_refused_by_both_loops() -> None:
+    """The ISR's filters, integrators and trajectory assume 1 ms: a 2 ms plant would run silently wrong."""
+    import can
+
+    from hil.nodes import PlantNode
+
+    slow = PlantParams.default().replace(dt=0.002)
+    with pytest.raises(ValueError, match=r"PlantParams.dt = 0.002 s differs from the firmware's control"):
+        simulate(make_firmware("pid", "fixed"), None, slow, 0.1)
+    with can.Bus(interface="virtual", channel="dt-check") as bus, pytest.raises(
+            ValueError, match="differs from the firmware's control period"):
+        PlantNode(bus, slow, tbprd=3750)

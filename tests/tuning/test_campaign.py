@@ -103,6 +103,35 @@ def test_a_plant_file_counts_by_content_not_by_path(tmp_path: Path) -> None:
     assert _spec(text.format("other.toml"), moved.parent / "c.toml").jobs()[0].id != j1.id
 
 
+def test_the_saved_campaign_file_finds_a_relative_plant_file_from_the_result_folder(tmp_path: Path) -> None:
+    """--resume and campaign-report read the copy in the result folder: its plant paths must still work."""
+    arm = tmp_path / "user" / "arm.toml"
+    arm.parent.mkdir()
+    shutil.copy(ROOT / "arms" / "prm2dof.toml", arm)
+    text = '[grid]\nseed = [1, 2]\n[tune]\nplant = "arm.toml"\n'
+    spec = CampaignSpec.from_file(_write(arm.parent / "c.toml", text))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / SPEC_FILE).write_text(spec.saved_text())
+    again = CampaignSpec.from_file(out / SPEC_FILE)
+    assert [j.id for j in again.jobs()] == [j.id for j in spec.jobs()]
+    assert CampaignSpec.from_file(_write(tmp_path / "plain.toml", TINY)).saved_text() == TINY  # no plant
+
+
+def test_perturbing_a_plant_file_with_other_ranges_is_refused(tmp_path: Path) -> None:
+    arm = tmp_path / "arm.toml"
+    arm.write_text((ROOT / "arms" / "prm2dof.toml").read_text().replace(
+        "R_a_range = [1.5485, 2.0375]", "R_a_range = [1.6, 1.7]"))
+    with pytest.raises(ValueError, match="states other perturbation ranges than arms/prm2dof.toml"):
+        CampaignSpec.from_file(_write(tmp_path / "c.toml",
+                                      f'[grid]\nperturb = [1]\n[tune]\nplant = "{arm}"\n'))
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
 @pytest.mark.parametrize(("text", "message"), [
     ("[grid]\npayload_kg = [0.0, 1.5]\n",
      r"c.toml: \[grid\] payload_kg\[1\] = 1.5: must be a number in \[0, 1\] kg"),

@@ -90,6 +90,8 @@ def test_set_changes_one_entry_and_wins_over_the_file(tmp_path) -> None:
      r"gain set 'bad': pid has the gains .* missing \['ki1'"),
     ("[[gain_set]]\nname = \"given\"\ncontroller = \"pid\"\ngains = { kp1 = 1.0 }\n", [],
      r"gain set name 'given' appears twice"),
+    ("[[gain_set]]\nname = \"a/b\"\ncontroller = \"pid\"\ngains = { kp1 = 1.0 }\n", [],
+     r"gain set name 'a/b': use letters, digits"),
 ])
 def test_a_bad_study_is_refused_naming_the_entry(tmp_path, extra, sets, message) -> None:
     with pytest.raises(ValueError, match=message):
@@ -114,3 +116,37 @@ def test_cli_study_file_evaluate_only_writes_metrics_csv(tmp_path, capsys) -> No
     assert "given" in (out / "report.md").read_text()
     assert main(["study", str(tmp_path / "nothere.toml")]) == 2
     assert "no such study file" in capsys.readouterr().err
+
+
+def test_a_study_tunes_on_its_own_arm(tmp_path, monkeypatch) -> None:
+    """The controllers are tuned on the study's plant (at no load), not on the built-in arm."""
+    import tuning.tune as tune_module
+    from plant.robot import PlantParams
+
+    seen = []
+    real = tune_module.tune
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("plant_params"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tune_module, "tune", spy)
+    heavy = PlantParams.default(payload_kg=0.25)
+    run_study(load_study(_study_file(tmp_path)).settings, plant=heavy)
+    assert seen == [PlantParams.default()]  # the given plant, its payload set to 0 for tuning
+    seen.clear()
+    other = heavy.replace(substeps=3)
+    run_study(load_study(_study_file(tmp_path)).settings, plant=other)
+    assert seen == [other.replace(arm=PlantParams.default().arm)]
+
+
+@pytest.mark.parametrize(("extra", "sets", "message"), [
+    ("name = \"pso-pid\"\ncontroller = \"pid\"\n", [], r"case names \['pso-pid'\] appear twice"),
+    ("name = \"pid_fixed\"\ncontroller = \"pid\"\n", [], r"file names \['pid_fixed'\] appear twice"),
+    ("name = \"given-fixed\"\ncontroller = \"pid\"\narith = \"fixed\"\n", ["study.arith=both"],
+     r"case names \['given-fixed'\] appear twice"),
+])
+def test_case_names_that_would_collide_are_refused(tmp_path, extra, sets, message) -> None:
+    gains = "gains = { kp1 = 1.0 }\n"
+    with pytest.raises(ValueError, match=message):
+        load_study(_study_file(tmp_path, "[[gain_set]]\n" + extra + gains), sets)

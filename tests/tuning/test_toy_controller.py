@@ -3,6 +3,7 @@
 is screened by its own linearisation, and its exported header compiles with firmware/c plus the toy's
 generated layout header and translation unit into a program bit-exact to the Python firmware."""
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -36,6 +37,7 @@ def toy():
     del sys.modules["toy_controller"]
 
 
+@pytest.mark.slow  # ~20 s per arithmetic: a tune and a C build
 @pytest.mark.parametrize("arith", ["fixed", "float"])
 def test_the_toy_runs_through_simulate_tune_export_and_the_c_build(toy, tmp_path: Path, capsys,
                                                                    arith: str) -> None:
@@ -72,6 +74,6 @@ def test_the_toy_is_screened_by_its_own_linearisation(toy) -> None:
 
 def test_a_registered_name_is_refused_twice_and_built_ins_stay(toy) -> None:
     with pytest.raises(ValueError, match="registered already"):
-        registry.register_controller(type(toy)(**{**toy.__dict__}))  # an equal but distinct spec object
+        registry.register_controller(dataclasses.replace(toy))  # an equal but distinct spec object
     with pytest.raises(ValueError, match="built in"):
         registry.unregister_controller("pid")
