@@ -20,7 +20,7 @@ import numpy as np
 
 from dsptwin import __version__
 from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES
-from tuning.optimizer import METHODS
+from tuning.optimizer import ALL_METHODS, METHODS
 
 #: The extra of pyproject.toml that installs an optional package a command may need.
 EXTRAS = {"distributed": "dist", "dask": "dist", "pyarrow": "dist", "msgpack": "can", "serial": "can"}
@@ -685,8 +685,10 @@ def build_parser() -> argparse.ArgumentParser:
                "  dsptwin tune --controller pid --particles 30 --iterations 100 --out runs/tune-pid\n"
                "  dsptwin tune --controller smc --optimizer de --cost mae --seed 2 --quiet --json")
     _common(p)
-    p.add_argument("--optimizer", choices=METHODS, default=None,
-                   help="optimiser: pso (default, the study's), de or ga (comparators)")
+    p.add_argument("--optimizer", choices=ALL_METHODS, default=None,
+                   help="optimiser: pso (default, the study's), de, ga, sso or gwo (comparators), or "
+                        "halving: PSO on the first 6 s, then 12 s of the task (3/14, 3/7 of --seconds), the "
+                        "swarm halved each time, ending on the full task")
     p.add_argument("--particles", type=_particles, default=None, help="swarm / population size (default 30)")
     p.add_argument("--iterations", type=_iterations, default=None, help="iteration budget (default 100)")
     p.add_argument("--seed", type=_seed, default=None, help="seed (default 1; same seed, same result)")

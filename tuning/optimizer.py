@@ -1,6 +1,7 @@
 """Common interface of the gain optimisers: bounds, result type, population evaluation and a dispatcher.
 
-Every optimiser in this package (``pso``, ``de``, ``ga``) minimises a *population* cost function::
+Every optimiser in this package (``pso``, ``de``, ``ga``, ``sso``, ``gwo``; ``halving`` over a horizon)
+minimises a *population* cost function::
 
     cost(X: ndarray of shape (n, dim)) -> ndarray of shape (n,)
 
@@ -47,6 +48,8 @@ __all__ = [
     "Progress",
     "PopulationEvaluator",
     "METHODS",
+    "HORIZON_METHODS",
+    "ALL_METHODS",
     "minimize",
     "STOP_MAX_ITER",
     "STOP_TARGET",
@@ -411,6 +414,16 @@ class _Tracker:
         self.offer(points[i], costs[i])
         return self.record(costs if population_costs is None else population_costs, n_evaluations)
 
+    def rebase(self) -> None:
+        """Forget the best so far and the stall reference: the cost changed (another fidelity).
+
+        The history kept so far stays; from the next iteration on, the best cost is that of the new cost.
+        """
+        self.best_cost = math.inf
+        self.best_x = np.full(self.dim, np.nan)
+        self._stall = 0
+        self._ref = math.inf
+
     def offer(self, x: np.ndarray, c: float) -> None:
         """Propose a candidate best point (kept if strictly better)."""
         if c < self.best_cost:
@@ -718,12 +731,23 @@ def _registry() -> dict[str, Callable[..., OptimizeResult]]:
     # Imported lazily: the optimiser modules import this one.
     from tuning.de import de
     from tuning.ga import ga
+    from tuning.gwo import gwo
+    from tuning.halving import halving
     from tuning.pso import pso
+    from tuning.sso import sso
 
-    return {"pso": pso, "de": de, "ga": ga}
+    return {"pso": pso, "de": de, "ga": ga, "sso": sso, "gwo": gwo, "halving": halving}
 
 
-METHODS: tuple[str, ...] = ("pso", "de", "ga")
+#: The optimisers of any population cost (the comparators of the study, interchangeable on one cost).
+METHODS: tuple[str, ...] = ("pso", "de", "ga", "sso", "gwo")
+
+#: Optimisers that need a cost with a simulated horizon (``cost.seconds``) they can shorten:
+#: :func:`tuning.halving.halving`.
+HORIZON_METHODS: tuple[str, ...] = ("halving",)
+
+#: Every name :func:`minimize` accepts.
+ALL_METHODS: tuple[str, ...] = METHODS + HORIZON_METHODS
 
 
 def minimize(
@@ -736,8 +760,11 @@ def minimize(
 
     Parameters
     ----------
-    method : {"pso", "de", "ga"}
-        The optimiser: :func:`tuning.pso.pso`, :func:`tuning.de.de` or :func:`tuning.ga.ga`.
+    method : {"pso", "de", "ga", "sso", "gwo", "halving"}
+        The optimiser: :func:`tuning.pso.pso`, :func:`tuning.de.de`, :func:`tuning.ga.ga`,
+        :func:`tuning.sso.sso` (social spider), :func:`tuning.gwo.gwo` (grey wolf), or
+        :func:`tuning.halving.halving` (PSO over successively longer horizons; needs a cost with a
+        ``seconds`` horizon, see :data:`HORIZON_METHODS`).
     cost : CostFunction
         Population cost ``cost(X (n, dim)) -> (n,)``.
     bounds : Bounds or sequence of (lo, hi)
@@ -755,5 +782,5 @@ def minimize(
     Interrupted
         On a KeyboardInterrupt after the first iteration, carrying the resumable run so far.
     """
-    check_choice("method", method, METHODS)
+    check_choice("method", method, ALL_METHODS)
     return _registry()[method](cost, bounds, **options)

@@ -52,7 +52,9 @@ from tuning.optimizer import (
     start_run,
 )
 
-__all__ = ["pso", "coefficients", "SCHEDULES", "TOPOLOGIES", "BOUNDARIES", "reflect", "clip"]
+__all__ = [
+    "pso", "move", "keep_better", "coefficients", "SCHEDULES", "TOPOLOGIES", "BOUNDARIES", "reflect", "clip",
+]
 
 SCHEDULES = ("constriction", "spso2011", "linear", "constant")
 TOPOLOGIES = ("gbest", "ring")
@@ -168,6 +170,60 @@ def _neighbourhood_best(P: np.ndarray, Pc: np.ndarray, topology: str, ring_k: in
     return P[best]
 
 
+def move(
+    X: np.ndarray,
+    V: np.ndarray,
+    P: np.ndarray,
+    Pc: np.ndarray,
+    rng: np.random.Generator,
+    coef: tuple[float, float, float],
+    *,
+    topology: str,
+    ring_k: int,
+    vmax: np.ndarray | None,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    boundary: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One swarm move (the update rule of the module docstring); return the new positions and velocities.
+
+    Parameters
+    ----------
+    X, V : ndarray, shape (n, dim)
+        Positions and velocities (not modified: the new ones are returned).
+    P, Pc : ndarray, shapes (n, dim) and (n,)
+        Personal bests and their costs.
+    rng : numpy.random.Generator
+        Draws ``r1`` then ``r2``, each of shape (n, dim).
+    coef : tuple of float
+        (w, c1, c2) of this move, see :func:`coefficients`.
+    topology, ring_k, boundary
+        As in :func:`pso`.
+    vmax : ndarray or None
+        Velocity clamp per dimension.
+    lo, hi : ndarray
+        The box.
+    """
+    wk, c1k, c2k = coef
+    n, dim = X.shape
+    L = _neighbourhood_best(P, Pc, topology, ring_k)
+    r1 = rng.random((n, dim))
+    r2 = rng.random((n, dim))
+    V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
+    if vmax is not None:
+        np.clip(V, -vmax, vmax, out=V)
+    X = X + V
+    _BOUNDARY[boundary](X, V, lo, hi)
+    return X, V
+
+
+def keep_better(P: np.ndarray, Pc: np.ndarray, X: np.ndarray, costs: np.ndarray) -> None:
+    """Replace the personal bests (``P``, ``Pc``, in place) where ``X`` has a strictly lower cost."""
+    better = costs < Pc
+    P[better] = X[better]
+    Pc[better] = costs[better]
+
+
 def pso(
     cost: CostFunction,
     bounds: Bounds | Sequence[tuple[float, float]],
@@ -262,7 +318,6 @@ def pso(
     evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
     lo, hi = b.lo, b.hi
     vmax = None if vmax_frac is None else vmax_frac * b.width
-    enforce = _BOUNDARY[boundary]
 
     options = dict(
         n_particles=n, max_iter=max_iter, schedule=schedule, topology=topology, ring_k=ring_k,
@@ -292,19 +347,11 @@ def pso(
             evaluate.n_evaluations = tracker.n_evaluations
             stop = tracker.resume()
         while stop is None:
-            wk, c1k, c2k = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
-            L = _neighbourhood_best(P, Pc, topology, ring_k)
-            r1 = rng.random((n, dim))
-            r2 = rng.random((n, dim))
-            V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
-            if vmax is not None:
-                np.clip(V, -vmax, vmax, out=V)
-            X = X + V
-            enforce(X, V, lo, hi)
+            coef = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
+            X, V = move(X, V, P, Pc, rng, coef, topology=topology, ring_k=ring_k, vmax=vmax, lo=lo, hi=hi,
+                        boundary=boundary)
             costs = evaluate(X)
-            better = costs < Pc
-            P[better] = X[better]
-            Pc[better] = costs[better]
+            keep_better(P, Pc, X, costs)
             stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
     except KeyboardInterrupt as exc:
         raise tracker.interruption(exc) from None

@@ -49,7 +49,7 @@ from plant.robot import PlantParams
 from tuning import report, screening
 from tuning.gainsfile import save_gains
 from tuning.optimizer import (
-    METHODS,
+    ALL_METHODS,
     STOP_INTERRUPTED,
     Bounds,
     Interrupted,
@@ -392,7 +392,9 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     ----------
     controller : {"pid", "flic", "smc"}
     arith : {"fixed", "float"}
-    optimizer : {"pso", "de", "ga"}
+    optimizer : {"pso", "de", "ga", "sso", "gwo", "halving"}
+        ``"halving"``: PSO over successively longer horizons ending on ``seconds``
+        (:func:`tuning.halving.halving`); ``cost_stats`` then counts the full-horizon evaluations only.
     particles : int
         Population size (2..1000).
     iterations : int
@@ -443,8 +445,8 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     ValueError
         A setting outside its range, or (with ``resume``) differing from the saved run's, named.
     """
-    if optimizer not in METHODS:
-        raise ValueError(f"optimizer = {optimizer!r} is not one of {list(METHODS)}")
+    if optimizer not in ALL_METHODS:
+        raise ValueError(f"optimizer = {optimizer!r} is not one of {list(ALL_METHODS)}")
     particles = check_int_range("particles", particles, 2, 1000)
     iterations = check_int_range("iterations", iterations, 1, 100_000)
     cost_kind(cost)  # a bad name fails before any work

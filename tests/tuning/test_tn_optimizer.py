@@ -16,7 +16,8 @@ from tuning.ga import ga, rank_fitness, sus
 from tuning.optimizer import METHODS, Bounds, History, OptimizeResult, PopulationEvaluator, minimize
 
 BOX4 = Bounds(np.full(4, -5.0), np.full(4, 5.0), names=("a", "b", "c", "d"))
-SMALL = {"pso": dict(n_particles=10), "de": dict(population=10), "ga": dict(population=10)}
+SMALL = {"pso": dict(n_particles=10), "de": dict(population=10), "ga": dict(population=10),
+         "sso": dict(population=10), "gwo": dict(population=10)}
 
 
 def row_sum(X):
@@ -91,8 +92,11 @@ def test_interface_parity(method):
     assert np.all(np.diff(r.history.best_cost) <= 0)
     assert r.best_cost == r.history.best_cost[-1] == sphere(r.best_x[None, :])[0]
     assert BOX4.contains(r.best_x[None, :]).all()
-    expected_evals = 10 * 40 if method != "ga" else 10 + 39 * (10 - 1)  # GA keeps 1 elite unevaluated
-    assert r.n_evaluations == expected_evals
+    if method == "sso":  # the mating children are evaluated besides the colony
+        assert r.n_evaluations > 10 * 40
+    else:
+        expected_evals = 10 * 40 if method != "ga" else 10 + 39 * (10 - 1)  # GA keeps 1 elite unevaluated
+        assert r.n_evaluations == expected_evals
     assert r.best_cost < 1.0  # it actually optimises (random search of 400 points gets ~15)
 
 
