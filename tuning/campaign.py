@@ -160,6 +160,26 @@ def _optional_number(where: str, v: Any) -> Any:
     return float(v)
 
 
+def _optional_bool(where: str, v: Any) -> Any:
+    if isinstance(v, str) and v == "default":
+        return None
+    return _boolean(where, v)
+
+
+def _option_keys() -> tuple[Key, ...]:
+    """One key per option of the registered controllers (``"default"``: the controller's own default); the
+    firmware checks the value against the controller's allowed range (:func:`check_variants`)."""
+    from firmware.registry import controller_names, get_spec
+
+    keys: dict[str, Key] = {}
+    for c in controller_names():
+        for o in get_spec(c).options:
+            check = _optional_bool if isinstance(o.default, bool) else _optional_number
+            keys.setdefault(o.name, Key(o.name, check, None, f"controller option: {o.doc}, where the "
+                                        "controller has it (default: its own)"))
+    return tuple(keys.values())
+
+
 def _payload_list(where: str, v: Any) -> Any:
     if isinstance(v, str) and v == "none":
         return None
@@ -220,9 +240,10 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("aggregate", _lazy_choice(_aggregates), "mean", "robust tune: how the scenario costs combine"),
     Key("perturb_train", _integer(0, 1000), 0, "robust tune: number of perturbed training plants"),
     Key("perturb_train_seed", _integer(0, _SEED_MAX), 1, "robust tune: seed of the training plants"),
-    Key("phi", _optional_number, None, "SMC boundary layer (rad/s), for controllers that have it"),
-    Key("feedforward", _boolean, True, "PID/FLIC computed-torque feed-forward, where the controller has it"),
+    *_option_keys(),
 )}
+#: The keys that are controller options (from the controllers' specs).
+OPTION_KEYS = tuple(k.name for k in _option_keys())
 
 #: The keys of the optional ``[campaign]`` table.
 CAMPAIGN_KEYS: dict[str, Key] = {k.name: k for k in (
@@ -438,12 +459,10 @@ def job_id(settings: dict[str, Any]) -> str:
 
 
 def firmware_options(settings: dict[str, Any]) -> dict[str, Any]:
-    """The controller options a job's settings give (``phi`` / ``feedforward`` where it has them)."""
+    """The controller options a job's settings give (those set, where its controller has them)."""
     from tuning.study import options_for
 
-    options = {"feedforward": settings["feedforward"]}
-    if settings["phi"] is not None:
-        options["phi"] = settings["phi"]
+    options = {k: settings[k] for k in OPTION_KEYS if settings.get(k) is not None}
     return options_for(settings["controller"], options)
 
 
@@ -463,7 +482,7 @@ def check_variants(jobs: Sequence[Job], label: str) -> None:
     seen = set()
     for j in jobs:
         s = j.settings
-        key = (s["controller"], s["arith"], s["phi"], s["feedforward"])
+        key = (s["controller"], s["arith"], tuple(s[k] for k in OPTION_KEYS))
         if key in seen:
             continue
         seen.add(key)

@@ -84,7 +84,7 @@ def test_job_ids_are_stable_and_depend_only_on_the_settings() -> None:
     assert {j.id for j in a} == {j.id for j in b}  # the same jobs, whatever the order in the file
     c = _spec(TINY.replace("seconds = 0.5", "seconds = 0.6")).jobs()
     assert not {j.id for j in a} & {j.id for j in c}
-    assert a[0].id == "00a44d3225d3d2e1"  # fixed across runs and machines (a hash of the settings)
+    assert a[0].id == "f9cfc6049f200c33"  # fixed across runs and machines (a hash of the settings)
 
 
 def test_a_plant_file_counts_by_content_not_by_path(tmp_path: Path) -> None:
@@ -116,6 +116,20 @@ def test_the_saved_campaign_file_finds_a_relative_plant_file_from_the_result_fol
     again = CampaignSpec.from_file(out / SPEC_FILE)
     assert [j.id for j in again.jobs()] == [j.id for j in spec.jobs()]
     assert CampaignSpec.from_file(_write(tmp_path / "plain.toml", TINY)).saved_text() == TINY  # no plant
+
+
+def test_every_controller_option_is_a_campaign_key_checked_by_the_firmware() -> None:
+    from tuning.campaign import OPTION_KEYS, check_variants, firmware_options
+
+    assert {"fc_hz", "feedforward", "phi"} <= set(OPTION_KEYS)
+    spec = _spec('[grid]\ncontroller = ["pid", "smc"]\nfc_hz = [20.0, "default"]\n[tune]\nphi = 0.5\n')
+    opts = {(j.settings["controller"], j.settings["fc_hz"]): firmware_options(j.settings)
+            for j in spec.jobs()}
+    assert opts == {("pid", 20.0): {"fc_hz": 20.0}, ("pid", None): {},
+                    ("smc", 20.0): {"fc_hz": 20.0, "phi": 0.5}, ("smc", None): {"phi": 0.5}}
+    check_variants(spec.jobs(), "c.toml")
+    with pytest.raises(ValueError, match=r"c.toml: controller 'pid' \(fixed\): fc_hz = 900.0 is outside"):
+        check_variants(_spec("[tune]\nfc_hz = 900.0\n").jobs(), "c.toml")
 
 
 def test_perturbing_a_plant_file_with_other_ranges_is_refused(tmp_path: Path) -> None:
@@ -362,8 +376,9 @@ def test_a_killed_worker_does_not_lose_its_job(tmp_path: Path, cluster) -> None:
                 worker, keys = next(iter(busy.items()))
                 time.sleep(0.3)
                 pid = client.run(os.getpid, workers=[worker])[worker]
-                os.kill(pid, signal.SIGKILL)
-                killed.update(pid=pid, key=keys[0])
+                if keys[0] in client.processing().get(worker, ()):  # still running: else pick another
+                    os.kill(pid, signal.SIGKILL)
+                    killed.update(pid=pid, key=keys[0])
             time.sleep(0.05)
         runner.join(timeout=300)
     assert killed, "no job was seen running"
