@@ -160,12 +160,10 @@ def _plant_params(a: argparse.Namespace) -> Any:
 
 
 def _plant_file(path: Path) -> Any:
-    """The plant of arm file ``path`` (ValueError naming the file and what is wrong in it)."""
-    from plant.armfile import ARMS_DIR, plant_params_from_file
+    """The plant of arm file ``path`` (ValueError naming the file and what is wrong in it, or that it is
+    missing)."""
+    from plant.armfile import plant_params_from_file
 
-    if not path.is_file():
-        shipped = ", ".join(sorted(p.name for p in ARMS_DIR.glob("*.toml")))
-        raise ValueError(f"--plant {path}: no such file (shipped arm files in {ARMS_DIR}: {shipped})")
     return plant_params_from_file(path)
 
 
@@ -601,8 +599,6 @@ def cmd_bus_load(a: argparse.Namespace) -> int:
     if a.plant is not None:
         from plant.armfile import load_arm
 
-        if not a.plant.is_file():
-            raise ValueError(f"--plant {a.plant}: no such file")
         n_joints = load_arm(a.plant).n_joints
     print(report(a.bitrate, n_joints))
     return 0

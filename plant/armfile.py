@@ -606,6 +606,9 @@ def _parse(path: str | Path) -> tuple[Path, dict[str, Any]]:
     try:
         with path.open("rb") as fh:
             return path, tomllib.load(fh)
+    except FileNotFoundError:
+        shipped = ", ".join(f"{name}.toml" for name in shipped_arms())
+        raise ValueError(f"{path}: no such file (shipped arm files in {ARMS_DIR}: {shipped})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
 
