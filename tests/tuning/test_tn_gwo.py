@@ -137,31 +137,10 @@ def test_with_a_zero_the_pack_lands_on_the_leaders_mean():
     assert hunt(X, L, 0.0, np.random.default_rng(1)).tolist() == [[1.5, 0.0]] * 5
 
 
-# --- through the registry and tuning/tune.py (need the registry patch of tuning/optimizer.py) --------------
+# --- through the registry (tune-level resume: tests/tuning/test_tune_resume.py, over every method) ----
 
 def test_minimize_dispatches_to_gwo():
     from tuning.optimizer import minimize
 
     a = minimize("gwo", rastrigin, BOX4, population=8, seed=3, max_iter=15)
     assert same_run(a, RUN(rastrigin, BOX4, seed=3))
-
-
-@pytest.mark.slow  # compiles and runs the closed loop (~20 s)
-def test_tune_with_gwo_resumes_to_the_uninterrupted_result(tmp_path):
-    from tuning.tune import TuneInterrupted, resume_tune, tune, write_tune_outputs
-
-    settings = {
-        "optimizer": "gwo",
-        "controller": "pid",
-        "arith": "fixed",
-        "particles": 6,
-        "iterations": 5,
-        "seed": 1,
-        "seconds": 2.0,
-    }
-    full = tune(**settings)
-    with pytest.raises(TuneInterrupted) as info:
-        tune(callback=_stop_after(2), **settings)
-    write_tune_outputs(tmp_path / "t", info.value.result, "test")
-    resumed = resume_tune(tmp_path / "t")
-    assert same_run(resumed.result, full.result) and resumed.resumed_at == 2

@@ -304,30 +304,9 @@ def test_no_dominant_male_no_child_and_weightless_members_are_never_copied():
         assert _children(S, w, S, 1, 10.0, np.random.default_rng(seed)).tolist() == [[1.0, 1.0, 1.0]]
 
 
-# --- through the registry and tuning/tune.py (need the registry patch of tuning/optimizer.py) --------------
+# --- through the registry (tune-level resume: tests/tuning/test_tune_resume.py, over every method) ----
 
 def test_minimize_dispatches_to_sso():
     from tuning.optimizer import minimize
 
     assert same_run(minimize("sso", rastrigin, BOX4, seed=3, max_iter=15), RUN(rastrigin, BOX4, seed=3))
-
-
-@pytest.mark.slow  # compiles and runs the closed loop (~20 s)
-def test_tune_with_sso_resumes_to_the_uninterrupted_result(tmp_path):
-    from tuning.tune import TuneInterrupted, resume_tune, tune, write_tune_outputs
-
-    settings = {
-        "optimizer": "sso",
-        "controller": "pid",
-        "arith": "fixed",
-        "particles": 6,
-        "iterations": 5,
-        "seed": 1,
-        "seconds": 2.0,
-    }
-    full = tune(**settings)
-    with pytest.raises(TuneInterrupted) as info:
-        tune(callback=_stop_after(2), **settings)
-    write_tune_outputs(tmp_path / "t", info.value.result, "test")
-    resumed = resume_tune(tmp_path / "t")
-    assert same_run(resumed.result, full.result) and resumed.resumed_at == 2

@@ -12,7 +12,7 @@ import pytest
 
 from hil.files import MARKER, OutDirError, read_marker
 from tuning.benchfuncs import rastrigin
-from tuning.optimizer import Interrupted, OptimizeResult, minimize
+from tuning.optimizer import METHODS, Interrupted, OptimizeResult, minimize
 from tuning.tune import (
     STATE_FILE,
     TuneInterrupted,
@@ -91,9 +91,9 @@ def test_an_interrupt_before_the_first_iteration_is_a_plain_keyboard_interrupt()
     assert type(info.value) is KeyboardInterrupt
 
 
-@pytest.fixture(scope="module", params=["pso", "de", "ga"])
+@pytest.fixture(scope="module", params=METHODS)
 def uninterrupted(request) -> TuneResult:
-    """The 6 x 6 tune of each optimiser, never interrupted (the first one compiles the loop)."""
+    """The 6 x 6 tune of each registered optimiser, never interrupted (the first one compiles the loop)."""
     return tune(optimizer=request.param, **SETTINGS)
 
 
