@@ -24,7 +24,8 @@ from tuning.optimizer import ALL_METHODS, METHODS
 
 #: The extra of pyproject.toml that installs an optional package a command may need.
 EXTRAS = {"distributed": "dist", "dask": "dist", "pyarrow": "dist", "msgpack": "can", "serial": "can"}
-COST_NAMES = ("mrse", "mae", "mrse+mae", "rmse_xyz")  # hil.loop.COST_KINDS, without importing numba at start
+# hil.loop.COST_KINDS, stated again so that --help needs no numba import at start-up
+COST_NAMES = ("mrse", "mae", "mrse+mae", "rmse_xyz", "mse_xyz")
 ARITHS = ("fixed", "float")
 AGGREGATE_NAMES = ("mean", "max")  # tuning.tune.AGGREGATES, without importing numba at start-up
 

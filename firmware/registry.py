@@ -242,7 +242,11 @@ def make_firmware(controller: str, arith: str, *, task: Task | None = None, boar
         hint = " (set feedforward = false)" if "feedforward" in resolved else ""
         raise ValueError(f"controller {controller!r} with options {resolved} needs the task's feed-forward "
                          f"model; task {task.name!r} has none{hint}")
-    make_step = _step_factory(spec, io)
+    missing = [h for h in spec.task_hooks if h not in task.hooks]
+    if missing:
+        raise ValueError(f"controller {controller!r} needs the task hooks {missing}; task {task.name!r} has "
+                         f"{sorted(task.hooks)}")
+    make_step = _step_factory(spec, io, task)
     key = (controller, arith, tuple(resolved.items()), spec.default_gains.tobytes(), task.name,
            task.data.tobytes(), io.board)
     if key not in _CACHE:
@@ -260,15 +264,17 @@ def make_firmware(controller: str, arith: str, *, task: Task | None = None, boar
     return _CACHE[key]
 
 
-def _step_factory(spec: ControllerSpec, io: peripherals.BoardIO) -> Callable:
-    """``spec.make_step`` for the board's output limit (a factory keyword ``v_limit``, V)."""
+def _step_factory(spec: ControllerSpec, io: peripherals.BoardIO, task: Task) -> Callable:
+    """``spec.make_step`` for the board's output limit (a factory keyword ``v_limit``, V) and, for a
+    controller with task hooks, the task (keyword ``task``)."""
+    make_step = partial(spec.make_step, task=task) if spec.task_hooks else spec.make_step
     limits = set(io.v_limit)
     if limits == {qformats.V_LIMIT}:
-        return spec.make_step
+        return make_step
     if len(limits) != 1:
         raise ValueError(f"board {io.board.name!r}: joints with different full scales {list(io.v_limit)} are "
                          "not supported by the controllers yet")
     if "v_limit" not in inspect.signature(spec.make_step).parameters:
         raise ValueError(f"controller {spec.name!r} is written for a {qformats.V_LIMIT:g} V bridge; board "
                          f"{io.board.name!r} has {io.v_limit[0]:g} (its step factory takes no v_limit)")
-    return partial(spec.make_step, v_limit=io.v_limit[0])
+    return partial(make_step, v_limit=io.v_limit[0])

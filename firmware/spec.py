@@ -254,6 +254,9 @@ class ControllerSpec:
         ``uses_model(options) -> bool``: True when the controller, with these options, reads the task's
         model-based feed-forward or load torque (``RQ_FF``, ``RQ_TAU``); a task without a model
         (:attr:`firmware.tasks.Task.has_model`) refuses it. Default: the option ``feedforward`` is on.
+    task_hooks : tuple of str
+        The task kernels the step calls (:attr:`firmware.tasks.Task.hooks`); a task without one of them is
+        refused. A controller with hooks has a step factory ``make_step(A, task=...)``.
     """
 
     name: str
@@ -270,6 +273,7 @@ class ControllerSpec:
     dt: float = DT_S
     uses_model: Callable[[dict[str, Any]], bool] = field(
         default=lambda options: bool(options.get("feedforward", False)), repr=False, compare=False)
+    task_hooks: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"

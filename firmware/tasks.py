@@ -29,8 +29,9 @@ board powers up there (counts 0), and the plant starts there at rest.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -70,6 +71,11 @@ class Task:
         Its length in control periods.
     summary : str
         One line for reports.
+    hooks : Mapping[str, kernel]
+        Further float32 kernels over :attr:`data` that a controller calls from its own step, by name (e.g.
+        the chip's inverse dynamics at the measured state for computed-torque control, or a reference
+        indexed by a joint's position for position-domain control). A controller names the hooks it needs
+        (:attr:`firmware.spec.ControllerSpec.task_hooks`) and takes them with :meth:`hook`.
     """
 
     name: str
@@ -81,6 +87,16 @@ class Task:
     home: tuple[float, ...]
     n_ticks: int
     summary: str
+    hooks: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hooks", MappingProxyType(dict(self.hooks)))
+
+    def hook(self, name: str) -> Any:
+        """The task's kernel ``name`` (:attr:`hooks`); ValueError naming the hooks it has."""
+        if name not in self.hooks:
+            raise ValueError(f"task {self.name!r} has no hook {name!r}; its hooks are {sorted(self.hooks)}")
+        return self.hooks[name]
 
     @property
     def seconds(self) -> float:

@@ -72,11 +72,16 @@ R_QDES, R_QTRUE, R_QMEAS, R_V = range(4)
 
 #: Tuning costs the loop kernels can accumulate: the study's eq. 28a, 28b and their equal-weight sum
 #: (degrees, of the measured joint angles), and ``rmse_xyz``, the sum of the tip's RMSE along x, y and z
-#: (metres, of the true link angles: the 3-DOF PID peer study's fitness; needs an arm file's kinematics).
-COST_KINDS = {"mrse": 0, "mae": 1, "mrse+mae": 2, "rmse_xyz": 3}
+#: (metres, of the true link angles: the 3-DOF PID peer study's fitness; needs an arm file's kinematics), and
+#: ``mse_xyz``, the mean over the periods of the squared tip distance ``ex^2 + ey^2 + ez^2`` (m^2: the
+#: computed-torque peer study's fitness J, its Table III).
+COST_KINDS = {"mrse": 0, "mae": 1, "mrse+mae": 2, "rmse_xyz": 3, "mse_xyz": 4}
 COST_XYZ = COST_KINDS["rmse_xyz"]
+COST_MSE_XYZ = COST_KINDS["mse_xyz"]
+#: The costs on the tip (they need an arm file's kinematics).
+TIP_COSTS = (COST_XYZ, COST_MSE_XYZ)
 #: The unit of each cost.
-COST_UNITS = {"mrse": "deg", "mae": "deg", "mrse+mae": "deg", "rmse_xyz": "m"}
+COST_UNITS = {"mrse": "deg", "mae": "deg", "mrse+mae": "deg", "rmse_xyz": "m", "mse_xyz": "m^2"}
 
 #: Early-stop reasons reported per run.
 STOP_NONE, STOP_DIVERGED, STOP_SATURATED = 0, 1, 2
@@ -248,7 +253,7 @@ def _make_run(isr, step, n):
         rec = np.zeros(n_rec, np.float64)
         sat = np.zeros(n, np.int64)
         max_err, max_sat_ticks, kind = limits[0], limits[1], limits[2]
-        xyz = kind == COST_XYZ
+        xyz = kind == COST_XYZ or kind == COST_MSE_XYZ
         n_fk = n if xyz else 0
         fk_work = np.zeros(n_fk * rb.NWORK + n_fk * n_fk + 4 * n_fk)
         pos_des = np.zeros((n_fk + 1, 3))
@@ -302,9 +307,11 @@ def _make_run(isr, step, n):
             cost_out[1] = mrse_deg
             cost_out[2] = mae_deg
         if reason == STOP_NONE:
-            if xyz:
+            if kind == COST_XYZ:
                 cost_out[0] = (math.sqrt(acc_xyz[0] / k) + math.sqrt(acc_xyz[1] / k)
                                + math.sqrt(acc_xyz[2] / k))
+            elif kind == COST_MSE_XYZ:
+                cost_out[0] = (acc_xyz[0] + acc_xyz[1] + acc_xyz[2]) / k
             else:
                 cost_out[0] = mrse_deg if kind == 0 else (mae_deg if kind == 1 else mrse_deg + mae_deg)
         else:
@@ -364,7 +371,7 @@ class LoopPlant:
 
     def kinematics_for(self, cost: str) -> np.ndarray:
         """:attr:`kinematics`, checked present when ``cost`` needs them (ValueError otherwise)."""
-        if cost_kind(cost) == COST_XYZ and not isinstance(self.params, ArmModel):
+        if cost_kind(cost) in TIP_COSTS and not isinstance(self.params, ArmModel):
             raise ValueError(f"cost = {cost!r} needs the kinematics of an arm file (--plant FILE); the "
                              "study's 2-DOF plant is tuned on joint errors (mrse, mae, mrse+mae)")
         return self.kinematics
