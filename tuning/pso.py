@@ -7,6 +7,11 @@ Update rule (inertia form, Shi and Eberhart 1998), per particle i and dimension 
     v <- clip(v, -V_max, V_max)                       (V_max = vmax_frac * (hi - lo) per dimension)
     x <- x + v, then the bounds are enforced ("reflect" or "clip")
 
+(``draws="particle"``: one ``r1`` and one ``r2`` per particle and move, shared by its dimensions, as the
+position-domain peer study writes the rule.) The initial velocities are uniform within the box's reach
+(``init_velocity="uniform"``, ``v ~ U(lo - x, hi - x)``) or zero (``"zero"``, the peer studies'
+assumption).
+
 ``lbest_i`` is the swarm's best point (``topology="gbest"``) or the best personal best among particle i and
 its ``ring_k`` neighbours on each side of a ring (``topology="ring"``, the lbest topology).
 
@@ -59,6 +64,8 @@ __all__ = [
 SCHEDULES = ("constriction", "spso2011", "linear", "constant")
 TOPOLOGIES = ("gbest", "ring")
 BOUNDARIES = ("reflect", "clip")
+DRAWS = ("dimension", "particle")
+INIT_VELOCITIES = ("uniform", "zero")
 
 CONSTRICTION_W = 0.7298
 CONSTRICTION_C = 1.49618
@@ -184,6 +191,7 @@ def move(
     lo: np.ndarray,
     hi: np.ndarray,
     boundary: str,
+    draws: str = "dimension",
 ) -> tuple[np.ndarray, np.ndarray]:
     """One swarm move (the update rule of the module docstring); return the new positions and velocities.
 
@@ -194,10 +202,10 @@ def move(
     P, Pc : ndarray, shapes (n, dim) and (n,)
         Personal bests and their costs.
     rng : numpy.random.Generator
-        Draws ``r1`` then ``r2``, each of shape (n, dim).
+        Draws ``r1`` then ``r2``, each of shape (n, dim), or (n, 1) with ``draws="particle"``.
     coef : tuple of float
         (w, c1, c2) of this move, see :func:`coefficients`.
-    topology, ring_k, boundary
+    topology, ring_k, boundary, draws
         As in :func:`pso`.
     vmax : ndarray or None
         Velocity clamp per dimension.
@@ -207,8 +215,9 @@ def move(
     wk, c1k, c2k = coef
     n, dim = X.shape
     L = _neighbourhood_best(P, Pc, topology, ring_k)
-    r1 = rng.random((n, dim))
-    r2 = rng.random((n, dim))
+    shape = (n, dim) if draws == "dimension" else (n, 1)
+    r1 = rng.random(shape)
+    r2 = rng.random(shape)
     V = wk * V + c1k * r1 * (P - X) + c2k * r2 * (L - X)
     if vmax is not None:
         np.clip(V, -vmax, vmax, out=V)
@@ -241,6 +250,8 @@ def pso(
     ring_k: int = 1,
     vmax_frac: float | None = 0.5,
     boundary: str = "reflect",
+    draws: str = "dimension",
+    init_velocity: str = "uniform",
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -273,6 +284,10 @@ def pso(
         Velocity clamp ``V_max = vmax_frac * (hi - lo)`` per dimension, 0 < vmax_frac <= 1; None: no clamp.
     boundary : {"reflect", "clip"}
         Mirror back into the box (velocity reversed), or clip to the wall with the clipped velocity zeroed.
+    draws : {"dimension", "particle"}
+        Fresh ``r1, r2`` per particle and dimension, or per particle (see the module docstring).
+    init_velocity : {"uniform", "zero"}
+        The initial velocities (see the module docstring).
     target : float, optional
         Stop as soon as the best cost is <= target.
     stall_iter : int, optional
@@ -303,6 +318,8 @@ def pso(
     n = check_int("n_particles", n_particles, 2)
     check_choice("topology", topology, TOPOLOGIES)
     check_choice("boundary", boundary, BOUNDARIES)
+    check_choice("draws", draws, DRAWS)
+    check_choice("init_velocity", init_velocity, INIT_VELOCITIES)
     check_int("ring_k", ring_k, 1)
     if topology == "ring" and 2 * ring_k + 1 > n:
         raise ValueError(
@@ -324,6 +341,10 @@ def pso(
         vmax_frac=vmax_frac, boundary=boundary, target=target, stall_iter=stall_iter, tol=tol,
         **{k: v for k, v in coef_kw.items() if v is not None},
     )  # fmt: skip
+    # Named only when not the default, so that a checkpoint written before these switches still resumes.
+    options.update({k: v for k, v, default in (("draws", draws, DRAWS[0]),
+                                                ("init_velocity", init_velocity, INIT_VELOCITIES[0]))
+                    if v != default})
 
     def snapshot() -> dict[str, Any]:
         return {"X": X.copy(), "V": V.copy(), "P": P.copy(), "Pc": Pc.copy(), "rng": rng.bit_generator.state}
@@ -333,7 +354,7 @@ def pso(
         if resume is None:
             # The velocities are drawn after the positions in every run, so the stream does not depend on
             # init_positions.
-            V = rng.uniform(lo - X, hi - X)
+            V = rng.uniform(lo - X, hi - X) if init_velocity == "uniform" else np.zeros_like(X)
             if vmax is not None:
                 np.clip(V, -vmax, vmax, out=V)
             costs = evaluate(X)
@@ -349,7 +370,7 @@ def pso(
         while stop is None:
             coef = coefficients(schedule, tracker.iteration + 1, max_iter, **coef_kw)
             X, V = move(X, V, P, Pc, rng, coef, topology=topology, ring_k=ring_k, vmax=vmax, lo=lo, hi=hi,
-                        boundary=boundary)
+                        boundary=boundary, draws=draws)
             costs = evaluate(X)
             keep_better(P, Pc, X, costs)
             stop = tracker.step(P, Pc, evaluate.n_evaluations, costs)
