@@ -2,7 +2,9 @@
 
 ``.blf`` (Vector binary), ``.asc`` (Vector ASCII) and ``.log`` (candump) are the formats of the HIL runs
 (:func:`hil.canrun.run_can` ``log=``); python-can's ``can.Logger`` / ``can.LogReader`` pick the writer and
-reader by suffix. :func:`trajectory` rebuilds the joint trajectories from the ENCODER frames of a log.
+reader by suffix. :func:`trajectory` rebuilds the joint trajectories from the ENCODER frames of a log, for
+the protocol of any joint count (:func:`hil.protocol.protocol_database`: 2 joints in one ENCODER and one PWM
+frame, more in ENCODER2, PWM2 ...).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.protocol import ENCODER_ID, PWM_ID, Receiver, load_database, unwrap_s24
+from hardware.board import Board
+from hil.protocol import ENCODER_ID, PWM_ID, Receiver, joint_frames, protocol_database, unwrap_s24
 from plant.robot import PlantParams
 
 SUFFIXES = (".blf", ".asc", ".log")
@@ -77,13 +80,20 @@ def read_frames(path: str | Path) -> list[can.Message]:
         return list(reader)
 
 
-def decode_frames(path: str | Path) -> list[tuple[float, str, dict[str, int]]]:
-    """``(timestamp, message name, raw signals)`` of every valid frame of the DBC in a log.
+def decode_frames(path: str | Path, n_joints: int = 2) -> list[tuple[float, str, dict[str, int]]]:
+    """``(timestamp, message name, raw signals)`` of every valid frame of the protocol in a log.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log.
+    n_joints : int
+        The arm's joints: which protocol the log speaks (1 .. 6).
 
     Frames that fail validation (unknown ID, DLC, checksum) are skipped; counters are not judged here (the
     log holds both directions and retransmissions as they were on the bus).
     """
-    db = load_database()
+    db = protocol_database(n_joints)
     out = []
     rx = Receiver(db, accept=[m.name for m in db.messages], resync_after=0)  # 0: no counter rules
     for msg in read_frames(path):
@@ -93,37 +103,59 @@ def decode_frames(path: str | Path) -> list[tuple[float, str, dict[str, int]]]:
     return out
 
 
-def trajectory(path: str | Path, params: PlantParams | None = None) -> dict[str, np.ndarray]:
+def trajectory(path: str | Path, board: Board | PlantParams | None = None) -> dict[str, np.ndarray]:
     """Rebuild the measured joint trajectories from the ENCODER frames (and the PWM commands) of a log.
 
     Parameters
     ----------
     path : str or Path
         The log.
-    params : PlantParams, optional
-        Encoder lines, placement and gear ratios (default ``PlantParams.default()``).
+    board : Board or PlantParams, optional
+        The board the firmware was built for (:func:`hil.system.load_system` ``(FILE).board``: per joint
+        its encoder, gear ratio and power-up pose, so angles are the firmware's), or the 2-DOF plant's
+        parameters (angles from 0); default the study's 2-DOF arm.
 
     Returns
     -------
     dict
-        ``t_enc`` (s), ``counts`` (N, 2) int64 (24-bit values extended), ``q`` (N, 2) joint angles seen
-        through the encoders (rad), ``t_pwm`` and ``pwm`` (M, 5): Cmp1, Dir1, Cmp2, Dir2, Drive.
+        ``t_enc`` (s), ``counts`` (N, n) int64 (24-bit values extended), ``q`` (N, n) joint angles seen
+        through the encoders (rad), ``t_pwm`` and ``pwm`` (M, 2 n + 1): Cmp1, Dir1, ..., Cmpn, Dirn, Drive.
+        With several ENCODER (PWM) frames per period (more than 2 joints), a row is the period's last
+        frame (the highest identifier) with every joint's latest value: a joint whose frame was lost keeps
+        its previous value, as the firmware's eQEP would.
     """
-    params = params or PlantParams.default()
-    scale = [1.0 / c for c in params.encoders.counts_per_link_rad(params.ratios)]
+    if isinstance(board, Board):
+        scale = [1.0 / j.encoder.counts_per_link_rad(j.gear_ratio) for j in board.joints]
+        home = list(board.home)
+    else:
+        params = board or PlantParams.default()
+        scale = [1.0 / c for c in params.encoders.counts_per_link_rad(params.ratios)]
+        home = [0.0] * len(scale)
+    n = len(scale)
+    db = protocol_database(n)
+    enc_frames = {f.name: f.joints for f in joint_frames(db, "ENCODER")}
+    pwm_frames = {f.name: f.joints for f in joint_frames(db, "PWM")}
+    last_enc, last_pwm = list(enc_frames)[-1], list(pwm_frames)[-1]  # by identifier: the period's last
     t_enc, counts, t_pwm, pwm = [], [], [], []
-    c1 = c2 = 0
-    for t, name, v in decode_frames(path):
-        if name == "ENCODER":
-            c1, c2 = unwrap_s24(c1, v["Count1"]), unwrap_s24(c2, v["Count2"])
-            t_enc.append(t)
-            counts.append((c1, c2))
-        elif name == "PWM":
-            t_pwm.append(t)
-            pwm.append((v["Cmp1"], v["Dir1"], v["Cmp2"], v["Dir2"], v["Drive"]))
-    counts_a = np.array(counts, np.int64).reshape(-1, 2)
-    return {"t_enc": np.array(t_enc), "counts": counts_a, "q": counts_a * np.array(scale),
-            "t_pwm": np.array(t_pwm), "pwm": np.array(pwm, np.int64).reshape(-1, 5)}
+    count = [0] * n
+    cmd = [0] * (2 * n + 1)
+    for t, name, v in decode_frames(path, n):
+        if name in enc_frames:
+            for j in enc_frames[name]:
+                count[j] = unwrap_s24(count[j], v[f"Count{j + 1}"])
+            if name == last_enc:
+                t_enc.append(t)
+                counts.append(tuple(count))
+        elif name in pwm_frames:
+            for j in pwm_frames[name]:
+                cmd[2 * j], cmd[2 * j + 1] = v[f"Cmp{j + 1}"], v[f"Dir{j + 1}"]
+            cmd[2 * n] = v["Drive"]
+            if name == last_pwm:
+                t_pwm.append(t)
+                pwm.append(tuple(cmd))
+    counts_a = np.array(counts, np.int64).reshape(-1, n)
+    return {"t_enc": np.array(t_enc), "counts": counts_a, "q": counts_a * np.array(scale) + np.array(home),
+            "t_pwm": np.array(t_pwm), "pwm": np.array(pwm, np.int64).reshape(-1, 2 * n + 1)}
 
 
 __all__ = ["ENCODER_ID", "PWM_ID", "SUFFIXES", "decode_frames", "read_frames", "trajectory"]

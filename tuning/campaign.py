@@ -17,7 +17,8 @@ A campaign file (TOML) has three tables::
 Every key of :data:`KEYS` may stand in ``[grid]`` (a list of values, expanded in file order, the last key
 varying fastest) or in ``[tune]`` (one value), not in both; a key in neither takes its default. A job tunes
 one controller (:func:`tuning.tune.tune`) on its plant (the study's, or ``plant = "arm.toml"``, a plant
-parameter file relative to the campaign file; ``perturb = i > 0``: the ``i``-th plant drawn by
+parameter file or an arm file of any joint count with its board and task, :mod:`hil.system`, relative to the
+campaign file; ``perturb = i > 0``: the ``i``-th plant drawn by
 :func:`plant.perturb.draw_plants` from ``perturb_seed``) at its ``payload_kg``, then runs the best gains once
 on that plant and records the study's metrics. ``payloads`` / ``aggregate`` / ``perturb_train`` make the
 job's tune a robust one (:mod:`tuning.tune`); the job's own plant stays the one it is evaluated on.
@@ -385,10 +386,14 @@ class CampaignSpec:
         return Path(value) if Path(value).is_absolute() else base / value
 
     def _check_perturbable(self, label: str) -> None:
-        """Perturbed draws use arms/prm2dof.toml's ranges: refuse a plant file that states other ones."""
+        """Perturbed draws use arms/prm2dof.toml's ranges: refuse a plant file that states other ones, and
+        an N-joint arm (the draws perturb the 2-DOF plant's parameters)."""
         from plant.perturb import perturbation_ranges
 
-        for value in self._plants:
+        for value, (_, carried) in self._plants.items():
+            if "arm_file" in carried:
+                raise ValueError(f"{label}: plant = {value!r} with perturb: perturbed draws exist for the "
+                                 "study's 2-DOF arm only, not for an N-joint arm file (not supported yet)")
             if perturbation_ranges(self._plant_file(value)) != perturbation_ranges():
                 raise ValueError(f"{label}: plant = {value!r} with perturb: its file states other "
                                  "perturbation ranges than arms/prm2dof.toml, and campaigns draw within "
@@ -413,19 +418,31 @@ class CampaignSpec:
         return tomli_w.dumps(data)
 
     def _load_plant(self, value: str, label: str) -> tuple[str, dict[str, Any]]:
-        """(SHA-256 of the file, its parameters) of a ``plant`` value; ValueError naming it."""
+        """(SHA-256 of the file, what a job carries of it) of a ``plant`` value; ValueError naming it.
+
+        A 2-DOF plant file (the study's arm, :mod:`plant.robot`) travels as its parameters; an N-joint arm
+        file (:mod:`hil.system`: its plant, board and on-chip task) as its absolute path, its digest and its
+        payload (:func:`tuning.tune.plant_settings`), which every worker reads from that path (a shared file
+        system, as the campaign folder)."""
+        from hil.system import load_system
         from plant.armfile import plant_params_from_file
+        from tuning.tune import plant_settings
 
         file = self._plant_file(value)
         where = f"{label}: plant = {value!r}"
         try:
             raw = file.read_bytes()
-            params = plant_params_from_file(file)
+            if "joint" in tomllib.loads(raw.decode("utf-8")):  # an arm file, of any joint count
+                system = load_system(file)
+                carried = (plant_params_from_file(file).to_dict() if system.plant_params is not None
+                           else plant_settings(system.arm))
+            else:  # a 2-DOF plant parameter file
+                carried = plant_params_from_file(file).to_dict()
         except OSError as exc:
             raise ValueError(f"{where}: cannot read {file} ({exc.strerror or exc})") from None
         except (ValueError, tomllib.TOMLDecodeError) as exc:
             raise ValueError(f"{where}: {exc}") from None
-        return hashlib.sha256(raw).hexdigest(), params.to_dict()
+        return hashlib.sha256(raw).hexdigest(), carried
 
     @property
     def n_jobs(self) -> int:
@@ -466,42 +483,59 @@ def firmware_options(settings: dict[str, Any]) -> dict[str, Any]:
     return options_for(settings["controller"], options)
 
 
-def variants(jobs: Sequence[Job]) -> list[tuple[str, str, tuple[tuple[str, Any], ...]]]:
-    """The distinct (controller, arith, options) firmware builds of ``jobs``, in order of appearance."""
-    seen: dict[tuple[str, str, tuple[tuple[str, Any], ...]], None] = {}
+#: One firmware build of a campaign: (controller, arith, options, the arm file or None for the 2-DOF arm).
+Variant = tuple[str, str, tuple[tuple[str, Any], ...], str | None]
+
+
+def _arm_file(job: Job) -> str | None:
+    """The N-joint arm file a job runs on (None: the 2-DOF arm, whose board and task are built in)."""
+    return None if job.plant is None else job.plant.get("arm_file")
+
+
+def variants(jobs: Sequence[Job]) -> list[Variant]:
+    """The distinct firmware builds of ``jobs`` (:data:`Variant`), in order of appearance."""
+    seen: dict[Variant, None] = {}
     for j in jobs:
         seen[(j.settings["controller"], j.settings["arith"],
-              tuple(sorted(firmware_options(j.settings).items())))] = None
+              tuple(sorted(firmware_options(j.settings).items())), _arm_file(j))] = None
     return list(seen)
+
+
+def _variant_plant(arm_file: str | None) -> Any:
+    """The plant a variant is warmed on: the arm file's arm, or None (the 2-DOF default)."""
+    from plant.armfile import load_arm
+
+    return None if arm_file is None else load_arm(arm_file)
 
 
 def check_variants(jobs: Sequence[Job], label: str) -> None:
     """Build every firmware variant once: a controller or option the registry refuses fails now, named."""
-    from firmware.registry import make_firmware
+    from tuning.tune import firmware_for
 
     seen = set()
     for j in jobs:
         s = j.settings
-        key = (s["controller"], s["arith"], tuple(s[k] for k in OPTION_KEYS))
+        key = (s["controller"], s["arith"], tuple(s[k] for k in OPTION_KEYS), _arm_file(j))
         if key in seen:
             continue
         seen.add(key)
+        on = "" if key[-1] is None else f" on {key[-1]}"
         try:
-            make_firmware(s["controller"], s["arith"], **firmware_options(s))
+            firmware_for(s["controller"], s["arith"], _variant_plant(key[-1]), firmware_options(s))
         except ValueError as exc:
-            raise ValueError(f"{label}: controller {s['controller']!r} ({s['arith']}): {exc}") from None
+            raise ValueError(f"{label}: controller {s['controller']!r} ({s['arith']}){on}: {exc}") from None
 
 
 # ---- numba warm-up, in this process and on every worker --------------------------------------------------
 
 
-def _loop_kernels(fw: Any) -> tuple[Any, ...]:
+def _loop_kernels(fw: Any, plant: Any = None) -> tuple[Any, ...]:
     from hil.loop import loop_kernels
 
-    return loop_kernels(fw)
+    return loop_kernels(fw, plant)
 
 
-def warm(variant_list: Sequence[tuple[str, str, tuple[tuple[str, Any], ...]]]) -> dict[str, Any]:
+def warm(variant_list: Sequence[Variant]) -> dict[str, Any]:
     """Run every firmware variant's loops once (10 ms, single and batched), so their kernels are ready.
 
     Returns
@@ -510,16 +544,17 @@ def warm(variant_list: Sequence[tuple[str, str, tuple[tuple[str, Any], ...]]]) -
         ``seconds`` taken, ``loaded`` (kernel signatures read from numba's on-disk cache) and ``compiled``
         (signatures compiled here: 0 once the cache holds them), summed over the loop kernels.
     """
-    from firmware.registry import make_firmware
     from hil.loop import simulate, simulate_batch
+    from tuning.tune import firmware_for
 
     t0 = time.perf_counter()
     loaded = compiled = 0
-    for controller, arith, options in variant_list:
-        fw = make_firmware(controller, arith, **dict(options))
-        simulate_batch(fw, fw.default_gains[None, :], seconds=0.01)
-        simulate(fw, seconds=0.01)
-        for kernel in _loop_kernels(fw):
+    for controller, arith, options, arm_file in variant_list:
+        plant = _variant_plant(arm_file)
+        fw = firmware_for(controller, arith, plant, dict(options))
+        simulate_batch(fw, fw.default_gains[None, :], plant, seconds=0.01)
+        simulate(fw, plant_params=plant, seconds=0.01)
+        for kernel in _loop_kernels(fw, plant):
             loaded += sum(kernel.stats.cache_hits.values())
             compiled += sum(kernel.stats.cache_misses.values())
     return {"seconds": time.perf_counter() - t0, "loaded": loaded, "compiled": compiled}
@@ -537,7 +572,7 @@ class WarmWorkers(WorkerPlugin):
 
     name = "dsptwin-warm"
 
-    def __init__(self, variant_list: Sequence[tuple[str, str, tuple[tuple[str, Any], ...]]]) -> None:
+    def __init__(self, variant_list: Sequence[Variant]) -> None:
         self.variant_list = list(variant_list)
 
     async def setup(self, worker: Any) -> None:
@@ -552,9 +587,15 @@ def job_plant(job: Job) -> Any:
     """The plant a job is tuned and evaluated on: its file's (or the study's), payload, perturbed draw."""
     from plant.perturb import draw_plants
     from plant.robot import PlantParams
-    from tuning.tune import with_payload
+    from tuning.tune import plant_from_settings, with_payload
 
     s = job.settings
+    if _arm_file(job) is not None:
+        digest = hashlib.sha256(Path(job.plant["arm_file"]).read_bytes()).hexdigest()
+        if digest != job.plant["arm_sha256"]:
+            raise ValueError(f"plant = {job.plant['arm_file']}: the arm file changed since the campaign "
+                             "started (its SHA-256 differs); restore it or start a new campaign")
+        return with_payload(plant_from_settings(job.plant), s["payload_kg"])
     base = PlantParams.default() if job.plant is None else PlantParams.from_dict(job.plant)
     if s["perturb"]:
         base = draw_plants(base, s["perturb"], np.random.default_rng(s["perturb_seed"]))[-1]
@@ -572,18 +613,17 @@ def run_job(job: Job) -> dict[str, Any]:
         ``gains_json`` and one ``gain_<name>`` per gain, and ``host``, ``worker_pid``, ``wall_s``, ``warm_s``,
         ``warm_compiled``, ``job_new_kernels``, ``finished`` (UTC).
     """
-    from firmware.registry import make_firmware
     from hil.loop import simulate
     from tuning import report
-    from tuning.tune import tune
+    from tuning.tune import firmware_for, tune
 
     t0 = time.perf_counter()
     s = job.settings
     plant = job_plant(job)
     robust = {"payloads": s["payloads"], "aggregate": s["aggregate"], "perturb": s["perturb_train"],
               "perturb_seed": s["perturb_train_seed"]}
-    fw = make_firmware(s["controller"], s["arith"], **firmware_options(s))
-    kernels = _loop_kernels(fw)
+    fw = firmware_for(s["controller"], s["arith"], plant, firmware_options(s))
+    kernels = _loop_kernels(fw, plant)
     before = sum(len(k.overloads) for k in kernels)
     tr = tune(s["controller"], s["arith"], s["optimizer"], s["particles"], s["iterations"], s["seed"],
               s["payload_kg"], s["seconds"], s["screen"], cost=s["cost"], plant_params=plant,
@@ -598,6 +638,9 @@ def run_job(job: Job) -> dict[str, Any]:
     row = {"job_id": job.id, **_row_settings(s)}
     row.update({k: (float(v) if done or k in ("best_cost", "start_cost") else math.nan)
                 for k, v in zip(METRIC_COLUMNS, values, strict=True)})
+    # Joints beyond the second (an N-joint arm file): their own columns, null in the 2-DOF rows.
+    row.update({f"max_abs_err_j{j + 1}_deg": float(e) if done else math.nan
+                for j, e in enumerate(m.max_abs_err_deg) if j >= 2})
     row.update({
         "stop_reason": trace.stop_reason, "tune_stop_reason": r.stop_reason,
         "tune_iterations": int(r.n_iterations),

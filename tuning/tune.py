@@ -536,7 +536,7 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         plant_params = PlantParams.default(payload_kg=payload_kg)
     fw = firmware_for(controller, arith, plant_params, firmware_options)
     robust = {"payloads": None if payloads is None else [float(m) for m in payloads], "aggregate": aggregate,
-              "perturb": perturb, "perturb_seed": perturb_seed}
+              "perturb": perturb, "perturb_seed": perturb_seed if perturb else 0}  # no draws: no seed
     robust = robust if any(robust[k] != v for k, v in ROBUST_SETTINGS.items()) else {}
     if isinstance(plant_params, ArmModel):
         if robust:

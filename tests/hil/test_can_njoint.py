@@ -157,6 +157,12 @@ def test_a_three_joint_log_decodes_with_the_generated_protocol(fw, dh3, tmp_path
             for m in frames if m.arbitration_id == PWM2]
     cmd = res.extra["firmware"].record_pwm
     assert [(v["Cmp3"], v["Dir3"], v["Drive"]) for v in pwm2] == [tuple(r) for r in cmd[:, 4:7].tolist()]
+    # The whole log back as trajectories: every joint's counts, the firmware's angles, the ISR's outputs
+    tr = logs.trajectory(path, dh3.board)
+    assert np.array_equal(tr["counts"], res.counts)
+    assert np.allclose(tr["t_enc"], np.arange(100) * 1e-3, atol=1e-6)
+    assert np.allclose(tr["q"], res.trace.q_meas, atol=1e-4)  # the firmware's eQEP conversion, home included
+    assert np.array_equal(tr["pwm"], cmd)
 
 
 # --------------------------------------------------------------------------- one frame of the period lost

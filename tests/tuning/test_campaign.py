@@ -253,6 +253,44 @@ def test_campaign_table_rows_hold_settings_metrics_and_the_tuned_gains(tmp_path:
         run_campaign(spec, tmp_path / "c", scheduler=cluster.scheduler_address)
 
 
+def test_a_campaign_runs_over_n_joint_arm_files(tmp_path: Path, cluster) -> None:
+    """Arm files with their own board and task (hil.system) are a grid dimension like the 2-DOF plant:
+    each job's row is what the same tune on that arm gives in this process, with every joint's error."""
+    from hil.loop import simulate
+    from plant.armfile import load_arm
+    from tuning import report
+    from tuning.tune import tune
+
+    for name in ("dh3dof.toml", "planar3r.toml"):
+        shutil.copy(ROOT / "arms" / name, tmp_path / name)
+    text = ('[grid]\nplant = ["dh3dof.toml", "planar3r.toml"]\n[tune]\nparticles = 3\niterations = 2\n'
+            'seconds = 0.3\nscreen = false\nfeedforward = false\n')
+    spec = _spec(text, tmp_path / "c.toml")
+    result = run_campaign(spec, tmp_path / "out", scheduler=cluster.scheduler_address)
+    assert (result.total, result.ran, result.failed) == (2, 2, [])
+    rows = {r["job_id"]: r for r in read_table(tmp_path / "out")}
+    for job in spec.jobs():
+        row = rows[job.id]
+        arm = load_arm(tmp_path / job.settings["plant"])
+        tr = tune("pid", "fixed", particles=3, iterations=2, seed=1, seconds=0.3, screen=False,
+                  plant_params=arm, firmware_options={"feedforward": False})
+        assert [row[f"gain_{n}"] for n in tr.fw.gain_names] == [float(v) for v in tr.result.best_x]
+        m = report.trace_metrics(simulate(tr.fw, tr.result.best_x, arm, 0.3), arm)
+        assert (row["best_cost"], row["mrse_deg"], row["max_abs_err_j3_deg"]) == (
+            tr.result.best_cost, m.mrse_deg, m.max_abs_err_deg[2])
+        assert row["warm_compiled"] == 0 and row["job_new_kernels"] == 0
+    edited = tmp_path / "dh3dof.toml"
+    edited.write_text(edited.read_text() + "\n# edited\n")
+    with pytest.raises(ValueError, match="the arm file changed since the campaign started"):
+        job_plant(spec.jobs()[0])
+
+
+def test_perturbed_draws_of_an_n_joint_arm_are_refused(tmp_path: Path) -> None:
+    shutil.copy(ROOT / "arms" / "dh3dof.toml", tmp_path / "dh3dof.toml")
+    with pytest.raises(ValueError, match="perturbed draws exist for the study's 2-DOF arm only"):
+        _spec('[tune]\nplant = "dh3dof.toml"\nperturb = 1\n', tmp_path / "c.toml")
+
+
 def test_resume_skips_finished_jobs_and_runs_only_the_rest(tmp_path: Path, cluster) -> None:
     out = tmp_path / "c"
     first = run_campaign(_spec(TINY), out, scheduler=cluster.scheduler_address)
