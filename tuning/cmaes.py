@@ -3,8 +3,9 @@
 Adopted because the CMA-type peers (nevergrad CMA and NGOpt, optuna's CMA-ES) beat our PSO, DE and GA on
 the tuning cost at equal budgets (issue 13, item 3; ``benchmarks/bench_optimizer_peers.py``). The algorithm
 and its default settings are those of N. Hansen, "The CMA Evolution Strategy: A Tutorial" (arXiv:1604.00772,
-its notation below), without negative recombination weights (no active CMA): weighted recombination of the
-mu best of lambda samples, the rank-one update over the evolution path ``p_c``, the rank-mu update, and
+its notation below): weighted recombination of the mu best of lambda samples, the rank-one update over the
+evolution path ``p_c``, the rank-mu update with the negative weights of active CMA (the worst lambda - mu
+samples shrink the covariance along their steps, eqs. 49-53; ``active=False`` leaves them out), and
 cumulative step-size adaptation (CSA) over the conjugate path ``p_sigma``.
 
 The search runs in the unit box: a point ``x`` of the search space is ``u = (x - lo) / (hi - lo)`` per
@@ -18,16 +19,19 @@ B^T`` (eigendecomposition) and fresh ``z_k ~ N(0, I)`` for ``k = 1 .. lambda``::
     p_sigma <- (1 - c_sigma) p_sigma + sqrt(c_sigma (2 - c_sigma) mu_eff) C^{-1/2} <y>_w
     h_sigma = [ |p_sigma| / sqrt(1 - (1 - c_sigma)^(2 (g + 1))) < (1.4 + 2 / (n + 1)) E|N(0, I)| ]
     p_c <- (1 - c_c) p_c + h_sigma sqrt(c_c (2 - c_c) mu_eff) <y>_w
-    C <- (1 - c_1 - c_mu + c_1 (1 - h_sigma) c_c (2 - c_c)) C + c_1 p_c p_c^T
-         + c_mu sum_{i <= mu} w_i y_{i:lambda} y_{i:lambda}^T
+    C <- (1 - c_1 - c_mu sum_i w_i + c_1 (1 - h_sigma) c_c (2 - c_c)) C + c_1 p_c p_c^T
+         + c_mu sum_{i <= lambda} w_i^o y_{i:lambda} y_{i:lambda}^T
     sigma <- sigma exp((c_sigma / d_sigma) (|p_sigma| / E|N(0, I)| - 1))
 
 with the tutorial's defaults (:func:`parameters`, Table 1): ``lambda = 4 + floor(3 ln n)``, ``mu =
-floor(lambda / 2)``, ``w_i`` proportional to ``ln((lambda + 1) / 2) - ln i``, ``c_m = 1``, and ``c_sigma``,
+floor(lambda / 2)``, ``w_i`` proportional to ``ln((lambda + 1) / 2) - ln i`` (the positive ones summing to
+1, the negative ones to ``-min(1 + c_1 / c_mu, 1 + 2 mu_eff^- / (mu_eff + 2), (1 - c_1 - c_mu) / (n c_mu))``,
+and ``w_i^o = w_i n / |C^-1/2 y_i|^2`` for those), ``c_m = 1``, and ``c_sigma``,
 ``d_sigma``, ``c_c``, ``c_1``, ``c_mu`` from ``n`` and ``mu_eff``. ``E|N(0, I)|`` is approximated by
 ``sqrt(n) (1 - 1/(4 n) + 1/(21 n^2))``. The initial distribution is ``m`` = the first row of
 ``init_positions`` (the starting gains) or the centre of the box, ``sigma = sigma0`` (a fraction of the
-box, default 0.3, within the usual advice of a quarter to a third of the domain), ``C = I``.
+box, default 1/6, the start of optuna's CMA-ES sampler; the tutorial's advice is a quarter to a third of the
+domain, which did worse on the tuning cost: ``benchmarks/bench_optimizer_peers.py``, README), ``C = I``.
 
 Bounds: the periodic mirror. The distribution lives in unbounded coordinates; a sample ``u`` is evaluated
 at :func:`mirror` ``(u)`` (identity inside ``[0, 1]``, reflected at the walls, period 2), mapped back onto
@@ -65,7 +69,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -86,7 +90,7 @@ from tuning.optimizer import (
 
 __all__ = ["cmaes", "Parameters", "Distribution", "parameters", "default_population", "mirror", "update"]
 
-SIGMA0 = 0.3  # initial step size, as a fraction of the box (unit-box coordinates)
+SIGMA0 = 1.0 / 6.0  # initial step size, as a fraction of the box (unit-box coordinates)
 
 
 def default_population(dim: int) -> int:
@@ -110,13 +114,17 @@ class Parameters:
     c_1: float  #: learning rate of the rank-one update
     c_mu: float  #: learning rate of the rank-mu update
     chi_n: float  #: E|N(0, I)|, approximated
+    #: active CMA: the negative weights of the lambda - mu worst samples (empty when not active), shape
+    #: (lambda - mu,), ordered from the (mu + 1)-th best to the worst
+    neg_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
-def parameters(n: int, lam: int) -> Parameters:
-    """The default strategy parameters for dimension ``n`` and population ``lam`` (>= 2)."""
+def parameters(n: int, lam: int, active: bool = False) -> Parameters:
+    """The default strategy parameters for dimension ``n`` and population ``lam`` (>= 2); ``active``: with
+    the tutorial's negative weights for the worst ``lam - mu`` samples (its eqs. 49-53, "active CMA")."""
     mu = lam // 2
-    w = math.log((lam + 1) / 2.0) - np.log(np.arange(1, mu + 1, dtype=np.float64))
-    w = w / w.sum()
+    w_all = math.log((lam + 1) / 2.0) - np.log(np.arange(1, lam + 1, dtype=np.float64))
+    w = w_all[:mu] / w_all[:mu].sum()
     mu_eff = float(1.0 / np.sum(w * w))
     c_sigma = (mu_eff + 2.0) / (n + mu_eff + 5.0)
     d_sigma = 1.0 + 2.0 * max(0.0, math.sqrt((mu_eff - 1.0) / (n + 1.0)) - 1.0) + c_sigma
@@ -126,8 +134,16 @@ def parameters(n: int, lam: int) -> Parameters:
     rank_mu = alpha_cov * (0.25 + mu_eff + 1.0 / mu_eff - 2.0) / ((n + 2.0) ** 2 + alpha_cov * mu_eff / 2.0)
     c_mu = min(1.0 - c_1, rank_mu)
     chi_n = math.sqrt(n) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n))
+    neg = np.zeros(0)
+    if active and lam > mu:
+        w_neg = w_all[mu:]  # <= 0 (the (mu + 1)-th is 0 for odd lambda)
+        mu_eff_neg = float(w_neg.sum() ** 2 / np.sum(w_neg * w_neg)) if np.any(w_neg) else 0.0
+        alpha = min(1.0 + c_1 / c_mu, 1.0 + 2.0 * mu_eff_neg / (mu_eff + 2.0),
+                    (1.0 - c_1 - c_mu) / (n * c_mu))
+        neg = alpha * w_neg / max(float(np.abs(w_neg).sum()), 1e-300)
     w.setflags(write=False)
-    return Parameters(n, lam, mu, w, mu_eff, 1.0, c_sigma, d_sigma, c_c, c_1, c_mu, chi_n)
+    neg.setflags(write=False)
+    return Parameters(n, lam, mu, w, mu_eff, 1.0, c_sigma, d_sigma, c_c, c_1, c_mu, chi_n, neg)
 
 
 @dataclass(frozen=True)
@@ -195,6 +211,13 @@ def update(dist: Distribution, Y: np.ndarray, costs: np.ndarray, par: Parameters
     p_c = (1.0 - c_c) * dist.p_c + (math.sqrt(c_c * (2.0 - c_c) * par.mu_eff) * yw if h_sigma else 0.0)
     keep = 1.0 - par.c_1 - par.c_mu + (0.0 if h_sigma else par.c_1 * c_c * (2.0 - c_c))
     rank_mu = (Ysel * par.weights[:, None]).T @ Ysel
+    if par.neg_weights.size:  # active CMA: the worst steps, rescaled to length sqrt(n), shrink C along them
+        order = np.argsort(costs, kind="stable")[par.mu:]
+        Yneg = Y[order]
+        sq = np.sum(((Yneg @ B) / D) ** 2, axis=1)  # |C^-1/2 y|^2
+        w_o = par.neg_weights * par.n / np.maximum(sq, 1e-300)
+        rank_mu = rank_mu + (Yneg * w_o[:, None]).T @ Yneg
+        keep -= par.c_mu * float(par.neg_weights.sum())
     C = keep * dist.C + par.c_1 * np.outer(p_c, p_c) + par.c_mu * rank_mu
     C = (C + C.T) / 2.0
     sigma = dist.sigma * math.exp((c_s / par.d_sigma) * (norm_ps / par.chi_n - 1.0))
@@ -209,6 +232,7 @@ def cmaes(
     max_iter: int = 1000,
     seed: int | None = None,
     sigma0: float = SIGMA0,
+    active: bool = True,
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -235,6 +259,10 @@ def cmaes(
         Seed of the ``numpy.random.Generator``; same seed, same run, bit for bit.
     sigma0 : float
         Initial step size as a fraction of the box width in every dimension, 0 < sigma0 <= 1.
+    active : bool
+        Active CMA: the worst ``lambda - mu`` samples shrink the covariance along their steps (negative
+        recombination weights, Hansen's tutorial eqs. 49-53, as pycma under nevergrad and the ``cmaes``
+        package under optuna do by default); False: positive weights only (this module's first default).
     init_positions : array_like, shape (m, dim), optional
         m <= lambda points inside the bounds (e.g. the starting gains): the first is the mean's start, all
         are evaluated in generation 1. Default: the mean starts at the centre of the box.
@@ -264,9 +292,12 @@ def cmaes(
     init = X0[:n_init].copy()  # validated by start_run, exactly as given
     evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
     lo, hi, width = b.lo, b.hi, b.width
-    par = parameters(dim, lam)
+    if not isinstance(active, bool):
+        raise ValueError(f"active: expected True or False, got {active!r}")
+    par = parameters(dim, lam, active)
     options = dict(population=lam, max_iter=max_iter, sigma0=sigma0, target=target, stall_iter=stall_iter,
                    tol=tol)  # fmt: skip
+    options["active"] = active
 
     def snapshot() -> dict[str, Any]:
         return {**dist.state(), "rng": rng.bit_generator.state}

@@ -322,9 +322,17 @@ OPTIMIZERS: dict[str, OptimizerSpec] = {
     "de": OptimizerSpec("ours DE (best1bin 0.8/0.7)", None, _ours("de", "population"), False),
     "ga": OptimizerSpec("ours GA", None, _ours("ga", "population", per_iteration=False), False),
     # ours, adopted from the peers that won (issue 13): lambda = the benchmark's population, sigma0 = 0.3
-    "cmaes": OptimizerSpec("ours CMA-ES (sigma0 0.3, mirror)", None, _ours("cmaes", "population"), False),
-    "cmaes-sigma0.2": OptimizerSpec("ours CMA-ES (sigma0 0.2, mirror)", None,
-                                    _ours("cmaes", "population", sigma0=0.2), False, True),
+    "cmaes": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror)", None, _ours("cmaes", "population"),
+                           False),
+    # the variants it was chosen from: the tutorial's positive weights and sigma0 of 0.2-0.3 of the range,
+    # and nevergrad's start (pycma's sigma0 0.3 in its standardised space, where a bounded Array is 6 sigmas
+    # wide: 0.05 of the range)
+    **{f"cmaes-{label}": OptimizerSpec(
+        f"ours CMA-ES ({'active' if active else 'positive weights'}, sigma0 {sigma0:.3g}, mirror)", None,
+        _ours("cmaes", "population", active=active, sigma0=sigma0), False, True)
+       for label, active, sigma0 in (("plain-0.3", False, 0.3), ("plain-0.2", False, 0.2),
+                                     ("plain-sixth", False, 1 / 6), ("active-0.3", True, 0.3),
+                                     ("active-0.05", True, 0.05))},
     # variants of our PSO (benchmarked on request), to find what closes the gap to the CMA-ES peers
     "pso-ring": OptimizerSpec("ours PSO (constriction, ring k=2)", None,
                               _ours("pso", "n_particles", topology="ring", ring_k=2), False, True),

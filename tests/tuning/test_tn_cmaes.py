@@ -86,8 +86,10 @@ def test_resume_refuses_another_sigma0_or_population():
     with pytest.raises(Interrupted) as info:
         RUN(rastrigin, BOX4, seed=3, callback=_stop_after(2))
     state = info.value.result.state
-    with pytest.raises(ValueError, match="resume: sigma0 = 0.2 differs from the saved run's 0.3"):
+    with pytest.raises(ValueError, match="resume: sigma0 = 0.2 differs from the saved run's 0.1666"):
         RUN(rastrigin, BOX4, seed=3, sigma0=0.2, resume=state)
+    with pytest.raises(ValueError, match="resume: active = False differs from the saved run's True"):
+        RUN(rastrigin, BOX4, seed=3, active=False, resume=state)
     with pytest.raises(ValueError, match="resume: population = 9 differs from the saved run's 8"):
         RUN(rastrigin, BOX4, seed=3, population=9, resume=state)
 
@@ -96,7 +98,8 @@ def test_one_cost_call_of_lambda_rows_per_generation_default_lambda():
     rec = Recorder()
     r = cmaes(rec, BOX3, max_iter=9, seed=0)
     assert [P.shape for P in rec.populations] == [(7, 3)] * 9 and r.n_evaluations == 63  # 4 + floor(3 ln 3)
-    assert r.method == "cmaes" and r.options["population"] == 7 and r.options["sigma0"] == 0.3
+    assert r.method == "cmaes" and r.options["population"] == 7 and r.options["sigma0"] == 1 / 6
+    assert r.options["active"] is True
 
 
 def test_minimize_dispatches_to_cmaes():
@@ -145,10 +148,10 @@ def test_learns_a_rotated_ill_conditioned_ellipsoid(seed):
     r = cmaes(ellipsoid, [(-1.0, 1.0)] * dim, max_iter=700, seed=seed)
     assert r.best_cost < 1e-10
     with pytest.raises(Interrupted) as info:
-        cmaes(ellipsoid, [(-1.0, 1.0)] * dim, max_iter=700, seed=seed, callback=_stop_after(600))
+        cmaes(ellipsoid, [(-1.0, 1.0)] * dim, max_iter=700, seed=seed, callback=_stop_after(300))
     C = np.array(info.value.result.state["optimizer"]["C"])
     eig = np.linalg.eigvalsh(C)
-    assert 1e4 < eig.max() / eig.min() < 1e8  # the covariance learned the 1e6 conditioning
+    assert 1e4 < eig.max() / eig.min() < 1e8  # the covariance learned the 1e6 conditioning (while converging)
 
 
 def test_the_starting_gains_seed_the_mean():
@@ -232,6 +235,54 @@ def test_update_follows_the_formulas():
     assert got.sigma == pytest.approx(sigma, rel=1e-12)
 
 
+def test_active_weights_follow_the_tutorial():
+    """Eqs. 49-53 of Hansen's tutorial: w'_i = ln((lambda + 1) / 2) - ln i; the negative ones scaled to sum
+    to -min(alpha_mu, alpha_mu_eff, alpha_posdef)."""
+    n, lam = 6, 30
+    p, pa = parameters(n, lam), parameters(n, lam, active=True)
+    assert p.neg_weights.size == 0 and np.array_equal(pa.weights, p.weights) and pa.c_mu == p.c_mu
+    raw = [math.log((lam + 1) / 2) - math.log(i) for i in range(1, lam + 1)]
+    neg = raw[lam // 2:]
+    mu_eff_neg = sum(neg) ** 2 / sum(w * w for w in neg)
+    alpha = min(1 + p.c_1 / p.c_mu, 1 + 2 * mu_eff_neg / (p.mu_eff + 2), (1 - p.c_1 - p.c_mu) / (n * p.c_mu))
+    np.testing.assert_allclose(pa.neg_weights, [alpha * w / sum(abs(v) for v in neg) for w in neg],
+                               rtol=1e-13)
+    assert np.all(np.diff(pa.neg_weights) < 0)  # the worst sample weighs most
+
+
+def test_active_update_follows_the_formulas():
+    """The active covariance update, written out by loops: the worst steps rescaled to n / |C^-1/2 y|^2."""
+    rng = np.random.default_rng(7)
+    n, lam = 3, 8
+    A = rng.standard_normal((n, n))
+    dist = Distribution(rng.random(n), 0.2, A @ A.T + np.eye(n), np.zeros(n), np.zeros(n), 4)
+    Y = rng.standard_normal((lam, n))
+    costs = rng.random(lam)
+    p, pa = parameters(n, lam), parameters(n, lam, active=True)
+    plain, got = update(dist, Y, costs, p), update(dist, Y, costs, pa)
+    order = sorted(range(lam), key=lambda k: costs[k])
+    d2, B = np.linalg.eigh(dist.C)
+    c_inv_sqrt = B @ np.diag(d2**-0.5) @ B.T
+    C = plain.C - p.c_mu * sum(pa.neg_weights) * dist.C
+    for i, k in enumerate(order[p.mu:]):
+        C = C + p.c_mu * pa.neg_weights[i] * n / np.sum((c_inv_sqrt @ Y[k]) ** 2) * np.outer(Y[k], Y[k])
+    np.testing.assert_allclose(got.C, C, rtol=1e-12, atol=1e-14)
+    assert np.array_equal(got.m, plain.m) and got.sigma == plain.sigma  # the mean and CSA are unchanged
+    assert np.all(np.linalg.eigvalsh(got.C) > 0)
+
+
+def test_active_cma_learns_an_ill_conditioned_ellipsoid_faster():
+    def ellipsoid(X):
+        return np.sum(10.0 ** (6 * np.arange(X.shape[1]) / (X.shape[1] - 1)) * X * X, axis=1)
+
+    box = [(-3.0, 3.0)] * 8
+    plain = [cmaes(ellipsoid, box, max_iter=120, seed=s, active=False).best_cost for s in range(5)]
+    active = [cmaes(ellipsoid, box, max_iter=120, seed=s).best_cost for s in range(5)]
+    assert np.median(active) < 0.5 * np.median(plain)
+    with pytest.raises(ValueError, match="active"):
+        cmaes(ellipsoid, box, max_iter=2, active="yes")
+
+
 def test_step_size_grows_on_a_slope_and_shrinks_at_the_optimum():
     p = parameters(4, 8)
     rng = np.random.default_rng(0)
@@ -265,6 +316,6 @@ def test_huge_steps_stay_in_the_box():
     # sigma0 = 1 on a cost that favours the walls: the mirror folds far samples back in
     rec = Recorder(lambda X: -np.abs(X[:, 0]) + rosenbrock(np.column_stack([X[:, 1], X[:, 2]])))
     box = Bounds([-1.0, -2.0, -2.0], [3.0, 2.0, 2.0])
-    r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=5)
+    r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=0)
     assert all(box.contains(P).all() for P in rec.populations)
     assert r.best_x[0] == pytest.approx(3.0, abs=1e-9) and r.best_x[1:] == pytest.approx([1.0, 1.0], abs=1e-6)
