@@ -227,6 +227,12 @@ C_TASKS: dict[str, tuple[str, str]] = {
     "prm2dof-circle": ("task_circle_reference", "task_circle_feedforward"),
     "dh3-helix": ("task_helix_reference", "task_zero_feedforward"),
     "joint-quintic": ("task_quintic_reference", "task_zero_feedforward"),
+    "setpoints": ("task_setpoint_reference", "task_zero_feedforward"),
+}
+#: The C twins of the tasks' hooks (:attr:`firmware.tasks.Task.hooks`): task -> {hook: C function}; the
+#: board header names each as ``BOARD_TASK_HOOK_<HOOK>`` (a controller's C body calls it by that name).
+C_TASK_HOOKS: dict[str, dict[str, str]] = {
+    "setpoints": {"inverse_dynamics": "task_setpoint_inverse_dynamics"},
 }
 #: The board header of the study's board and task, shipped in ``firmware/c`` (``board.h``'s default).
 DEFAULT_BOARD_HEADER = "board_prm2dof.h"
@@ -283,6 +289,10 @@ def board_header(io: BoardIO, task) -> str:
     if task.name not in C_TASKS:
         raise ValueError(f"task {task.name!r} has no C twin in firmware/c/tasks.c; those with one: "
                          f"{sorted(C_TASKS)}")
+    missing = sorted(set(task.hooks) - set(C_TASK_HOOKS.get(task.name, {})))
+    if missing:
+        raise ValueError(f"task {task.name!r}: the hooks {missing} have no C twin (firmware.peripherals."
+                         "C_TASK_HOOKS)")
     name = board_header_name(io, task)
     guard = f"DSPTWIN_{_c_ident(name.removesuffix('.h'))}_H"
     ref_fn, ff_fn = C_TASKS[task.name]
@@ -335,6 +345,7 @@ def board_header(io: BoardIO, task) -> str:
         f"#define BOARD_TASK_NAME \"{task.name}\"",
         f"#define BOARD_TASK_REFERENCE {ref_fn}",
         f"#define BOARD_TASK_FEEDFORWARD {ff_fn}",
+        *(f"#define BOARD_TASK_HOOK_{_c_ident(h)} {C_TASK_HOOKS[task.name][h]}" for h in sorted(task.hooks)),
         f"#define BOARD_TASK_N_TICKS {task.n_ticks}",
         f"#define BOARD_TASK_N_DATA {len(task.data)}",
         "#define BOARD_TASK_DATA_INIT { \\",

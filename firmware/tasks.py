@@ -22,6 +22,12 @@ Shipped tasks (:data:`TASKS`, :func:`make_task`):
   (``q = q0 (1 - s(u)) + q_goal s(u)``, ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``: exactly ``q0`` and
   ``q_goal`` at the ends in float32), then holding the goal.
   No feed-forward model.
+- ``setpoints``: any arm, piecewise-constant set-points (a table of ``(time, pose)`` rows: each pose holds
+  from its time until the next row's, the power-up pose ``home`` before the first), rates and accelerations
+  0. With a ``model`` (a D-H chain description, :func:`firmware.rnea.pack_model`; :mod:`hil.system` hands it
+  the arm file's own links when its ``[firmware]`` table says ``nominal_model = "arm"``) it has the hook
+  ``inverse_dynamics(data, q, qd, qdd, tau)``: the chip's recursive Newton-Euler on that model
+  (:mod:`firmware.rnea`), for computed-torque control. No feed-forward voltages.
 
 After its last tick a task holds its end pose at rest. Every task starts at its :attr:`Task.home` pose: the
 board powers up there (counts 0), and the plant starts there at rest.
@@ -37,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from firmware import model as _model
+from firmware import rnea as _rnea
 from firmware import trajectory as _traj
 from firmware.f32math import atan2f, cosf, sinf, sqrtf
 from firmware.kernel import kernel
@@ -263,6 +270,78 @@ def _joint_quintic(params: dict[str, Any]) -> Task:
                 f"joint-space quintic from {home} to {goal} rad in {seconds} s")
 
 
+# ---------------------------------------------------------------------------------------------- setpoints
+# Data: seconds, n_rows, home[n], n_rows rows (t, pose[n]), then the model block (firmware.rnea) if any.
+SP_SECONDS, SP_ROWS, SP_HOME = range(3)
+
+
+@kernel
+def _setpoint_reference(p, k, r):
+    n = r.shape[0] // 5
+    n_rows = np.int64(p[SP_ROWS])
+    sel = SP_HOME
+    for i in range(n_rows):
+        o = SP_HOME + n + i * (n + 1)
+        if k >= np.int64(p[o] / _DT + np.float32(0.5)):
+            sel = o + 1
+    for j in range(n):
+        r[j] = p[sel + j]
+        r[n + j] = _F0
+        r[2 * n + j] = _F0
+
+
+def setpoint_model_offset(n_joints: int, n_rows: int) -> int:
+    """Where the model block starts in a ``setpoints`` task's data."""
+    return SP_HOME + n_joints + n_rows * (n_joints + 1)
+
+
+@kernel
+def _setpoint_inverse_dynamics(p, q, qd, qdd, tau):
+    n = q.shape[0]
+    _rnea.inverse_dynamics_at(p, SP_HOME + n + np.int64(p[SP_ROWS]) * (n + 1), q, qd, qdd, tau)
+
+
+def _setpoints(params: dict[str, Any]) -> Task:
+    keys = {"home", "setpoints", "seconds", "model"}
+    unknown = sorted(set(params) - keys)
+    if unknown or not {"home", "setpoints", "seconds"} <= set(params):
+        raise ValueError(f"task 'setpoints' takes home (rad, one per joint), setpoints (rows [t, q1 .. qn]), "
+                         f"seconds and optionally model: got {sorted(params)}")
+    home = [float(v) for v in params["home"]]
+    n = len(home)
+    if not (1 <= n <= 6 and all(np.isfinite(home))):
+        raise ValueError(f"task 'setpoints': home = {home} must be 1 .. 6 finite angles [rad]")
+    seconds = float(params["seconds"])
+    n_ticks = _n_ticks("setpoints", seconds)
+    rows = [list(map(float, row)) for row in params["setpoints"]]
+    if not 1 <= len(rows) <= 64:
+        raise ValueError(f"task 'setpoints': {len(rows)} set-point rows; allowed 1 .. 64")
+    t_prev = -1.0
+    for i, row in enumerate(rows, start=1):
+        if len(row) != n + 1 or not all(np.isfinite(row)):
+            raise ValueError(f"task 'setpoints': setpoints[{i}] = {row} must be [t, q1 .. q{n}], finite")
+        if not (t_prev < row[0] < seconds and row[0] >= 0.0):
+            raise ValueError(f"task 'setpoints': setpoints[{i}] time {row[0]} s is outside the allowed range "
+                             f"({t_prev}, {seconds}) s (times increase from 0, within the task)")
+        t_prev = row[0]
+    data = [seconds, float(len(rows)), *home, *(v for row in rows for v in row)]
+    hooks: dict[str, Any] = {}
+    what = "no model"
+    if "model" in params:
+        model = _rnea.pack_model(params["model"])
+        if int(model[_rnea.M_N]) != n:
+            raise ValueError(f"task 'setpoints': the model has {int(model[_rnea.M_N])} links; home has {n} "
+                             "joints")
+        data += [float(v) for v in model]
+        hooks["inverse_dynamics"] = _setpoint_inverse_dynamics
+        what = "the chip's RNEA of its D-H model"
+    arr = np.array(data, np.float32)
+    arr.setflags(write=False)
+    return Task("setpoints", n, arr, _setpoint_reference, _zero_feedforward, False,
+                tuple(float(np.float32(h)) for h in home), n_ticks,
+                f"piecewise-constant set-points, {len(rows)} rows over {seconds:g} s, {what}", hooks)
+
+
 def _n_ticks(task: str, seconds: float) -> int:
     """The task's length in ticks, as the kernels compute it from their float32 data (``T / dt + 0.5``,
     truncated), so that the host and the chip agree."""
@@ -290,6 +369,7 @@ TASKS: dict[str, Callable[[dict[str, Any]], Task]] = {
     "prm2dof-circle": _prm2dof_circle,
     "dh3-helix": _dh3_helix,
     "joint-quintic": _joint_quintic,
+    "setpoints": _setpoints,
 }
 
 

@@ -15,6 +15,10 @@ table, the task the chip runs on it (:mod:`firmware.tasks`) and the controllers'
 The study's 2-DOF arm (``arms/prm2dof.toml``, and the default of every command) runs the 2-DOF plant step
 (:mod:`plant.robot`, which models its gear backlash) on the built-in board and task; any other arm runs the
 N-joint plant step (:mod:`plant.chain`) and powers up at its task's home pose.
+
+``nominal_model = "arm"`` in ``[firmware]`` gives the task (one that takes a ``model``, e.g. ``setpoints``)
+the arm file's own links, payload and gravity as the chip's nominal model (:func:`nominal_model`): the
+perfect-model assumption of computed-torque control. The firmware never reads the arm file itself.
 """
 
 from __future__ import annotations
@@ -33,9 +37,12 @@ from hardware.board import Board, JointIO, default_board
 from plant.armfile import ArmModel, load_arm
 from plant.robot import PlantParams
 
-__all__ = ["System", "board_of", "default_system", "load_system"]
+__all__ = ["System", "board_of", "default_system", "load_system", "nominal_model"]
 
-_FIRMWARE_KEYS = {"task", "task_params", "gains"}
+_FIRMWARE_KEYS = {"task", "task_params", "gains", "nominal_model"}
+#: ``[firmware] nominal_model``: where the chip's model of the arm comes from, handed to the task as its
+#: parameter ``model`` (:func:`firmware.rnea.pack_model`); "arm" = the arm file's own links and payload.
+NOMINAL_MODELS = ("arm",)
 
 
 @dataclass(frozen=True)
@@ -129,8 +136,16 @@ def _load(path: str, mtime_ns: int) -> System:
     if "task" not in raw:
         raise ValueError(f"{path}: [firmware] task is missing: the chip needs a task on this "
                          f"{arm.n_joints}-joint arm (tasks: firmware/tasks.py)")
+    params = dict(raw.get("task_params", {}))
+    if "nominal_model" in raw:
+        if raw["nominal_model"] not in NOMINAL_MODELS:
+            raise ValueError(f"{path}: [firmware] nominal_model = {raw['nominal_model']!r} is not one of "
+                             f"{list(NOMINAL_MODELS)}")
+        if "model" in params:
+            raise ValueError(f"{path}: [firmware] gives both nominal_model and task_params.model: keep one")
+        params["model"] = nominal_model(arm)
     try:
-        task = make_task(raw["task"], raw.get("task_params", {}))
+        task = make_task(raw["task"], params)
     except ValueError as exc:
         raise ValueError(f"{path}: [firmware] {exc}") from None
     if task.n_joints != arm.n_joints:
@@ -142,6 +157,24 @@ def _load(path: str, mtime_ns: int) -> System:
         raise ValueError(f"{path}: the board of its joints: {exc}") from None
     _check_gains(path, arm.n_joints, gains)
     return System(arm.name, board, task, None, arm, gains)
+
+
+def nominal_model(arm: ArmModel) -> dict[str, Any]:
+    """The chain description of ``arm`` that :func:`firmware.rnea.pack_model` takes: gravity, per joint its
+    D-H row, mass, COM and inertia about the COM in D-H frame i, and the tip payload. A planar link is the
+    D-H row ``a = length``, ``alpha = d = 0`` (its COM moved from the joint frame to the distal frame; only
+    its ``I_zz`` acts)."""
+    links = []
+    for joint in arm.joints:
+        lk = joint.link
+        if arm.kind == "dh":
+            links.append({"a": lk.a, "d": lk.d, "alpha": lk.alpha, "theta_offset": lk.theta_offset,
+                          "mass": lk.mass, "com": list(lk.com), "inertia": [list(r) for r in lk.inertia]})
+        else:
+            links.append({"a": lk.length, "d": 0.0, "alpha": 0.0, "theta_offset": 0.0, "mass": lk.mass,
+                          "com": [lk.com[0] - lk.length, lk.com[1], 0.0],
+                          "inertia": np.diag([0.0, 0.0, lk.inertia]).tolist()})
+    return {"gravity": list(arm.gravity), "links": links, "payload": arm.payload}
 
 
 def _study_board(path: str, arm: ArmModel, raw: dict[str, Any]) -> System:

@@ -123,3 +123,149 @@ void task_zero_feedforward(const float *p, int32_t n, float *r)
         r[i] = 0.0f;
     }
 }
+
+/* ---- setpoints (any n): data (seconds, n_rows, home[n], rows (t, pose[n]), model block) ---------------- */
+void task_setpoint_reference(const float *p, int64_t k, int32_t n, float *r)
+{
+    const int64_t n_rows = (int64_t)p[TASK_SP_ROWS];
+    int64_t i, sel = TASK_SP_HOME;
+    int32_t j;
+    for (i = 0; i < n_rows; i++) {
+        const int64_t o = TASK_SP_HOME + n + i * (n + 1);
+        if (k >= (int64_t)(p[o] / DT + 0.5f)) {
+            sel = o + 1;
+        }
+    }
+    for (j = 0; j < n; j++) {
+        r[j] = p[sel + j];
+        r[n + j] = 0.0f;
+        r[2 * n + j] = 0.0f;
+    }
+}
+
+/* ---- the chip's recursive Newton-Euler (firmware/rnea.py, same expressions and order) ------------------ */
+static void rnea_cross(float ax, float ay, float az, float bx, float by, float bz, float *c)
+{
+    c[0] = ay * bz - az * by;
+    c[1] = az * bx - ax * bz;
+    c[2] = ax * by - ay * bx;
+}
+
+/* R^T v, R = Rz(theta) Rx(alpha): frame i-1 coordinates into frame i */
+static void rnea_rot_t(float ct, float st, float ca, float sa, float x, float y, float z, float *v)
+{
+    v[0] = ct * x + st * y;
+    v[1] = -st * ca * x + ct * ca * y + sa * z;
+    v[2] = st * sa * x - ct * sa * y + ca * z;
+}
+
+/* R v: frame i coordinates into frame i-1 */
+static void rnea_rot(float ct, float st, float ca, float sa, float x, float y, float z, float *v)
+{
+    v[0] = ct * x - st * ca * y + st * sa * z;
+    v[1] = st * x + ct * ca * y - ct * sa * z;
+    v[2] = sa * y + ca * z;
+}
+
+static void rnea_inertia_mul(const float *l, float x, float y, float z, float *v)
+{
+    v[0] = l[RNEA_L_IXX] * x + l[RNEA_L_IXY] * y + l[RNEA_L_IXZ] * z;
+    v[1] = l[RNEA_L_IXY] * x + l[RNEA_L_IYY] * y + l[RNEA_L_IYZ] * z;
+    v[2] = l[RNEA_L_IXZ] * x + l[RNEA_L_IYZ] * y + l[RNEA_L_IZZ] * z;
+}
+
+void rnea_inverse_dynamics(const float *m, int32_t n, const float *q, const float *qd, const float *qdd,
+                           float *tau)
+{
+    float w[8 * RNEA_MAX_JOINTS];
+    float wx = 0.0f, wy = 0.0f, wz = 0.0f, ax = 0.0f, ay = 0.0f, az = 0.0f;
+    float vx = -m[RNEA_M_GX], vy = -m[RNEA_M_GY], vz = -m[RNEA_M_GZ];
+    float fx = 0.0f, fy = 0.0f, fz = 0.0f, nx = 0.0f, ny = 0.0f, nz = 0.0f;
+    float t1[3], t2[3], t3[3], v[3], ia[3], iw[3];
+    int32_t i;
+    for (i = 0; i < n; i++) {
+        const float *l = m + RNEA_N_HEAD + RNEA_N_LINK * i;
+        const float th = q[i] + l[RNEA_L_TH];
+        const float ct = f32_cosf(th);
+        const float st = f32_sinf(th);
+        const float sa = l[RNEA_L_SA];
+        const float ca = l[RNEA_L_CA];
+        /* angular acceleration before the rotation: wd + z qdd + w x z qd */
+        const float ux = ax + wy * qd[i];
+        const float uy = ay - wx * qd[i];
+        const float uz = az + qdd[i];
+        const float px = l[RNEA_L_A];
+        const float py = l[RNEA_L_D] * sa;
+        const float pz = l[RNEA_L_D] * ca;
+        const float cx = l[RNEA_L_CX];
+        const float cy = l[RNEA_L_CY];
+        const float cz = l[RNEA_L_CZ];
+        const float mass = l[RNEA_L_M];
+        float *s = w + 8 * i;
+        rnea_rot_t(ct, st, ca, sa, wx, wy, wz + qd[i], v);
+        wx = v[0];
+        wy = v[1];
+        wz = v[2];
+        rnea_rot_t(ct, st, ca, sa, ux, uy, uz, v);
+        ax = v[0];
+        ay = v[1];
+        az = v[2];
+        rnea_rot_t(ct, st, ca, sa, vx, vy, vz, v);
+        rnea_cross(ax, ay, az, px, py, pz, t1);
+        rnea_cross(wx, wy, wz, px, py, pz, t2);
+        rnea_cross(wx, wy, wz, t2[0], t2[1], t2[2], t3);
+        vx = t1[0] + t3[0] + v[0];
+        vy = t1[1] + t3[1] + v[1];
+        vz = t1[2] + t3[2] + v[2];
+        rnea_cross(ax, ay, az, cx, cy, cz, t1);
+        rnea_cross(wx, wy, wz, cx, cy, cz, t2);
+        rnea_cross(wx, wy, wz, t2[0], t2[1], t2[2], t3);
+        s[0] = ct;
+        s[1] = st;
+        s[2] = mass * (t1[0] + t3[0] + vx);
+        s[3] = mass * (t1[1] + t3[1] + vy);
+        s[4] = mass * (t1[2] + t3[2] + vz);
+        rnea_inertia_mul(l, ax, ay, az, ia);
+        rnea_inertia_mul(l, wx, wy, wz, iw);
+        rnea_cross(wx, wy, wz, iw[0], iw[1], iw[2], t1);
+        s[5] = ia[0] + t1[0];
+        s[6] = ia[1] + t1[1];
+        s[7] = ia[2] + t1[2];
+    }
+    for (i = n - 1; i >= 0; i--) {
+        const float *l = m + RNEA_N_HEAD + RNEA_N_LINK * i;
+        const float *s = w + 8 * i;
+        float sa, ca, px, py, pz;
+        if (i < n - 1) { /* link i + 1's force and moment, into frame i */
+            const float *l1 = l + RNEA_N_LINK;
+            rnea_rot(s[8], s[9], l1[RNEA_L_CA], l1[RNEA_L_SA], fx, fy, fz, v);
+            fx = v[0];
+            fy = v[1];
+            fz = v[2];
+            rnea_rot(s[8], s[9], l1[RNEA_L_CA], l1[RNEA_L_SA], nx, ny, nz, v);
+            nx = v[0];
+            ny = v[1];
+            nz = v[2];
+        }
+        sa = l[RNEA_L_SA];
+        ca = l[RNEA_L_CA];
+        px = l[RNEA_L_A];
+        py = l[RNEA_L_D] * sa;
+        pz = l[RNEA_L_D] * ca;
+        rnea_cross(px, py, pz, fx, fy, fz, t1);
+        rnea_cross(px + l[RNEA_L_CX], py + l[RNEA_L_CY], pz + l[RNEA_L_CZ], s[2], s[3], s[4], t2);
+        nx = nx + t1[0] + t2[0] + s[5];
+        ny = ny + t1[1] + t2[1] + s[6];
+        nz = nz + t1[2] + t2[2] + s[7];
+        fx = fx + s[2];
+        fy = fy + s[3];
+        fz = fz + s[4];
+        tau[i] = ny * sa + nz * ca;
+    }
+}
+
+void task_setpoint_inverse_dynamics(const float *p, int32_t n, const float *q, const float *qd,
+                                    const float *qdd, float *tau)
+{
+    rnea_inverse_dynamics(p + TASK_SP_HOME + n + (int64_t)p[TASK_SP_ROWS] * (n + 1), n, q, qd, qdd, tau);
+}

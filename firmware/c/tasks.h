@@ -34,4 +34,41 @@ void task_quintic_reference(const float *p, int64_t k, int32_t n, float *r);
 /* No feed-forward model: r[3n:5n] = 0. */
 void task_zero_feedforward(const float *p, int32_t n, float *r);
 
+/* setpoints (any n): data (seconds, n_rows, home[n], n_rows rows (t, pose[n]), model block); the pose of
+ * the last row whose time has come (home before the first), rates and accelerations 0. */
+#define TASK_SP_SECONDS 0
+#define TASK_SP_ROWS 1
+#define TASK_SP_HOME 2
+void task_setpoint_reference(const float *p, int64_t k, int32_t n, float *r);
+/* The task's hook inverse_dynamics: rnea_inverse_dynamics on the model block after the rows. */
+void task_setpoint_inverse_dynamics(const float *p, int32_t n, const float *q, const float *qd,
+                                    const float *qdd, float *tau);
+
+/* The chip's recursive Newton-Euler (firmware/rnea.py): tau = M(q) qdd + C(q, qd) qd + G(q) [N m] of the
+ * model block m (n, gravity[3], per joint RNEA_N_LINK values RNEA_L_*), n <= RNEA_MAX_JOINTS. */
+#define RNEA_MAX_JOINTS 6
+#define RNEA_M_N 0
+#define RNEA_M_GX 1
+#define RNEA_M_GY 2
+#define RNEA_M_GZ 3
+#define RNEA_N_HEAD 4
+#define RNEA_L_A 0
+#define RNEA_L_D 1
+#define RNEA_L_SA 2
+#define RNEA_L_CA 3
+#define RNEA_L_TH 4
+#define RNEA_L_M 5
+#define RNEA_L_CX 6
+#define RNEA_L_CY 7
+#define RNEA_L_CZ 8
+#define RNEA_L_IXX 9
+#define RNEA_L_IYY 10
+#define RNEA_L_IZZ 11
+#define RNEA_L_IXY 12
+#define RNEA_L_IXZ 13
+#define RNEA_L_IYZ 14
+#define RNEA_N_LINK 15
+void rnea_inverse_dynamics(const float *m, int32_t n, const float *q, const float *qd, const float *qdd,
+                           float *tau);
+
 #endif
