@@ -136,6 +136,10 @@ _F32 = ctypes.c_float
 _P = ctypes.c_void_p
 
 
+#: Functions a board's build may leave out: the PID on a board whose joints' full scales differ.
+_OPTIONAL = frozenset({"pid_run_iq", "pid_run_f32"})
+
+
 def _declare(lib: ctypes.CDLL) -> None:
     sigs = {
         "f32_expf": ([_F32], _F32), "f32_sinf": ([_F32], _F32), "f32_cosf": ([_F32], _F32),
@@ -171,6 +175,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         "iqt_sat": ([_I64, _I64, _I64], _I64), "iqt_shl_sat": ([_I64, _I32], _I64),
     }
     for name, (args, res) in sigs.items():
+        if name in _OPTIONAL and not hasattr(lib, name):
+            continue
         fn = getattr(lib, name)
         fn.argtypes = args
         fn.restype = res

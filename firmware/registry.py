@@ -40,7 +40,7 @@ from hardware.board import Board, default_board
 from hardware.driver import DEFAULT_SAFE_STATE, safe_drive
 
 #: The controllers of this package, each the ``SPEC`` of module ``firmware.<name>``.
-BUILTIN_CONTROLLERS = ("pid", "flic", "smc")
+BUILTIN_CONTROLLERS = ("pid", "flic", "smc", "ctc")
 
 #: Entry-point group of controllers from other packages (each entry point loads a ControllerSpec).
 ENTRY_POINT_GROUP = "dsptwin.controllers"
@@ -268,6 +268,8 @@ def _step_factory(spec: ControllerSpec, io: peripherals.BoardIO, task: Task) -> 
     """``spec.make_step`` for the board's output limit (a factory keyword ``v_limit``, V) and, for a
     controller with task hooks, the task (keyword ``task``)."""
     make_step = partial(spec.make_step, task=task) if spec.task_hooks else spec.make_step
+    if spec.isr_saturates:  # the ISR limits each joint at its own full scale
+        return make_step
     limits = set(io.v_limit)
     if limits == {qformats.V_LIMIT}:
         return make_step

@@ -257,6 +257,10 @@ class ControllerSpec:
     task_hooks : tuple of str
         The task kernels the step calls (:attr:`firmware.tasks.Task.hooks`); a task without one of them is
         refused. A controller with hooks has a step factory ``make_step(A, task=...)``.
+    isr_saturates : bool
+        The step writes its outputs unsaturated (e.g. joint torques) and leaves the limit to the ISR, which
+        saturates every joint at its own full scale; such a controller runs on boards whose joints' full
+        scales differ (its step factory takes no ``v_limit``).
     """
 
     name: str
@@ -274,6 +278,7 @@ class ControllerSpec:
     uses_model: Callable[[dict[str, Any]], bool] = field(
         default=lambda options: bool(options.get("feedforward", False)), repr=False, compare=False)
     task_hooks: tuple[str, ...] = ()
+    isr_saturates: bool = False
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"

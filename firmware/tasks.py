@@ -83,6 +83,10 @@ class Task:
         the chip's inverse dynamics at the measured state for computed-torque control, or a reference
         indexed by a joint's position for position-domain control). A controller names the hooks it needs
         (:attr:`firmware.spec.ControllerSpec.task_hooks`) and takes them with :meth:`hook`.
+    step_rad : float
+        The largest jump of any joint's reference between two ticks [rad] (0 for a smooth task; a set-point
+        task's largest step): a tracking error of that size right after it is the task, not a divergence
+        (the loop's early stop allows it, :class:`hil.loop.EarlyStop`).
     """
 
     name: str
@@ -95,6 +99,7 @@ class Task:
     n_ticks: int
     summary: str
     hooks: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    step_rad: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hooks", MappingProxyType(dict(self.hooks)))
@@ -337,9 +342,11 @@ def _setpoints(params: dict[str, Any]) -> Task:
         what = "the chip's RNEA of its D-H model"
     arr = np.array(data, np.float32)
     arr.setflags(write=False)
+    poses = np.array([home, *(row[1:] for row in rows)])
     return Task("setpoints", n, arr, _setpoint_reference, _zero_feedforward, False,
                 tuple(float(np.float32(h)) for h in home), n_ticks,
-                f"piecewise-constant set-points, {len(rows)} rows over {seconds:g} s, {what}", hooks)
+                f"piecewise-constant set-points, {len(rows)} rows over {seconds:g} s, {what}", hooks,
+                step_rad=float(np.abs(np.diff(poses, axis=0)).max()))
 
 
 def _n_ticks(task: str, seconds: float) -> int:

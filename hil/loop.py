@@ -95,7 +95,8 @@ class EarlyStop:
     Attributes
     ----------
     max_error_rad : float
-        Stop when the measured tracking error of either joint exceeds this (rad).
+        Stop when the measured tracking error of either joint exceeds this (rad), on top of the task's
+        largest reference step (:attr:`firmware.tasks.Task.step_rad`: a set-point task's jumps).
     max_saturated_s : float
         Stop when either motor voltage has been at the supply limit continuously for this long (s).
     v_limit : float
@@ -468,12 +469,12 @@ def cost_kind(cost: str) -> int:
     return COST_KINDS[cost]
 
 
-def _limits(early_stop: EarlyStop, dt: float, cost: str = "mrse") -> np.ndarray:
+def _limits(early_stop: EarlyStop, dt: float, cost: str = "mrse", task_step: float = 0.0) -> np.ndarray:
     sat_ticks = round(early_stop.max_saturated_s / dt)
     if sat_ticks < 1:
         raise ValueError(f"EarlyStop.max_saturated_s = {early_stop.max_saturated_s!r} s: must be at least "
                          f"one control period ({dt} s)")
-    return np.array([early_stop.max_error_rad, sat_ticks, cost_kind(cost)])
+    return np.array([early_stop.max_error_rad + task_step, sat_ticks, cost_kind(cost)])
 
 
 def _v_lim(early_stop: EarlyStop, fw: Firmware) -> np.ndarray:
@@ -541,7 +542,8 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None,
     cost = np.zeros(3)
     run_one, _ = _make_run(fw.isr, plant.step, n)
     k, reason = run_one(sys_state, ctrl_state, encoded, pstate, plant.coef, plant.work0.copy(), n_ticks,
-                        1.0 / fw.tbprd, record, _limits(early_stop, dt), _v_lim(early_stop, fw),
+                        1.0 / fw.tbprd, record, _limits(early_stop, dt, task_step=fw.task.step_rad),
+                        _v_lim(early_stop, fw),
                         plant.kinematics, cost)
     record = record[:k]
 
@@ -624,8 +626,8 @@ def simulate_batch(fw: Firmware, gains: np.ndarray,
     reasons = np.zeros(n, np.int64)
     _, run_batch = _make_run(fw.isr, plant.step, fw.n_joints)
     run_batch(sys_states, ctrl_states, encoded, pstates, plant.coef, pworks, n_ticks, 1.0 / fw.tbprd,
-              _limits(early_stop, plant.dt, cost), _v_lim(early_stop, fw), plant.kinematics_for(cost), costs,
-              ticks, reasons)
+              _limits(early_stop, plant.dt, cost, fw.task.step_rad), _v_lim(early_stop, fw),
+              plant.kinematics_for(cost), costs, ticks, reasons)
     return BatchResult(costs=costs, ticks=ticks, stop_reasons=[STOP_NAMES[int(r)] for r in reasons])
 
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware.registry import BUILTIN_CONTROLLERS, Firmware, controller_names
+from firmware.registry import Firmware, controller_names
 from hil.loop import COST_KINDS, COST_UNITS, Trace, simulate
 from hil.system import load_system
 from plant.armfile import ArmModel
@@ -32,6 +32,8 @@ from plant.robot import PlantParams
 from tuning import report
 from tuning.tune import firmware_for, payload_of, search_bounds, with_payload
 
+#: The controllers the 2-DOF study compares (the default of :class:`StudySettings`).
+STUDY_CONTROLLERS = ("pid", "flic", "smc")
 #: The study's tip payloads (kg).
 STUDY_PAYLOADS_KG = (0.0, 0.1, 0.2, 0.3)
 #: Columns of ``results.csv`` and keys of each ``--json`` row, in order.
@@ -148,7 +150,7 @@ class StudySettings:
         ``{gain name: (lo, hi)}`` search bounds of every joint's gain, within the controller's own.
     """
 
-    controllers: tuple[str, ...] = BUILTIN_CONTROLLERS  # the study compares its three
+    controllers: tuple[str, ...] = STUDY_CONTROLLERS
     arith: str = "fixed"
     payloads_kg: tuple[float, ...] = STUDY_PAYLOADS_KG
     particles: int = 30

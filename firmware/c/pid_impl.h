@@ -4,10 +4,10 @@
 
 #define SH_P (Q_ERR + Q_GAIN - Q_VOLT)
 #define SH_D (Q_RATE + Q_GAIN - Q_VOLT)
-/* The output and integrator limit: the board's bridge supply (make_pid_step's v_limit). */
-#ifndef BOARD_CTRL_V_LIMIT
-#error "the board's joints have different full scales: the PID needs one (BOARD_CTRL_V_LIMIT)"
-#endif
+/* The output and integrator limit: the board's bridge supply (make_pid_step's v_limit). A board whose
+ * joints' full scales differ has none: the PID is left out of its build (pid_run_* undefined; the Python
+ * firmware refuses the PID there too), the rest of the firmware builds. */
+#ifdef BOARD_CTRL_V_LIMIT
 #define PID_V_LIMIT BOARD_CTRL_V_LIMIT
 
 void A_SFX(pid_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO *qm, A_STO *out)
@@ -35,6 +35,7 @@ void A_SFX(pid_reset)(A_SFX(PID_STRUCT) *p) { A_SFX(ctrl_zero)(p->x, PID_N_STATE
 
 void A_SFX(pid_init)(A_SFX(PID_STRUCT) *p) { A_SFX(pid_reset)(p); }
 
-#undef SH_P
 #undef PID_V_LIMIT
+#endif /* BOARD_CTRL_V_LIMIT */
+#undef SH_P
 #undef SH_D

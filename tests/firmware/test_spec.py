@@ -64,8 +64,9 @@ def test_a_malformed_spec_is_refused_naming_the_field(changes, message) -> None:
 
 
 def test_unknown_controllers_name_the_registered_ones() -> None:
-    with pytest.raises(ValueError, match=r"controller = 'lqr' is not one of \['flic', 'pid', 'smc'"):
+    with pytest.raises(ValueError, match=r"controller = 'lqr' is not one of \[") as info:
         registry.get_spec("lqr")
+    assert str(info.value).endswith(f"{sorted(registry.controller_names())}")
 
 
 def test_a_spec_for_other_joints_than_the_boards_needs_starting_gains() -> None:
