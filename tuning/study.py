@@ -29,7 +29,7 @@ from hil.loop import COST_KINDS, COST_UNITS, Trace, simulate
 from hil.system import load_system
 from plant.armfile import ArmModel
 from plant.robot import PlantParams
-from tuning import report
+from tuning import report, stepmetrics
 from tuning.tune import firmware_for, payload_of, search_bounds, with_payload
 
 #: The controllers the 2-DOF study compares (the default of :class:`StudySettings`).
@@ -44,6 +44,13 @@ RESULT_COLUMNS = ("controller", "arith", "payload_kg", "mrse_deg", "mae_deg", "r
 #: peer study's figures, in metres; z is 0 for a planar arm).
 EXTRA_METRICS = (*(f"max_abs_err_j{j}_deg" for j in range(3, 7)), "rmse_x_m", "rmse_y_m", "rmse_z_m",
                  "rmse_total_m")
+#: The computed-torque peer study's figures on a set-point sequence (:mod:`tuning.stepmetrics`; of the true
+#: link angles, as the reference feeds back exact ones): the maximum joint error [rad], the settle time to
+#: within 0.005 rad (its definition: tuning/stepmetrics.py), the commanded torque's range per joint [N m]
+#: (torque-driven joints), and the tip cost J = mean(ex^2 + ey^2 + ez^2) [m^2] (the cost mse_xyz).
+STEP_METRICS = (*(f"max_abs_err_j{j}_rad" for j in range(1, 7)), "settle_time_s",
+                *(f"torque_{m}_j{j}_nm" for j in range(1, 7) for m in ("min", "max")), "mse_xyz_m2")
+EXTRA_METRICS += STEP_METRICS
 #: The metrics of a run (the figures of ``results.csv``), what a study file's ``metrics`` may name.
 METRICS = RESULT_COLUMNS[3:-1] + EXTRA_METRICS
 ARITH_CHOICES = ("fixed", "float", "both")
@@ -148,6 +155,9 @@ class StudySettings:
         key that names an optimiser holds a table of that optimiser's own options.
     gain_bounds : dict
         ``{gain name: (lo, hi)}`` search bounds of every joint's gain, within the controller's own.
+    tune_payload_kg : float
+        The tip payload the controllers are tuned at, in [0, 1] kg (the 2-DOF study: none; a study whose
+        payload is attached throughout, e.g. the computed-torque one, tunes with it).
     """
 
     controllers: tuple[str, ...] = STUDY_CONTROLLERS
@@ -169,6 +179,7 @@ class StudySettings:
     optimizer_options: dict[str, Any] = field(default_factory=dict)
     optimizers: tuple[str, ...] = ()
     gain_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    tune_payload_kg: float = 0.0
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in controller_names()]
@@ -179,6 +190,9 @@ class StudySettings:
             raise ValueError(f"arith = {self.arith!r} is not one of {list(ARITH_CHOICES)}")
         if not self.payloads_kg or not all(math.isfinite(m) and 0.0 <= m <= 1.0 for m in self.payloads_kg):
             raise ValueError(f"payloads_kg = {list(self.payloads_kg)!r}: each must be in [0, 1] kg")
+        if not (math.isfinite(self.tune_payload_kg) and 0.0 <= self.tune_payload_kg <= 1.0):
+            raise ValueError(f"tune_payload_kg = {self.tune_payload_kg!r} is outside the allowed range "
+                             "[0, 1] kg")
         if self.cost not in COST_KINDS:
             raise ValueError(f"cost = {self.cost!r} is not one of {list(COST_KINDS)}")
         if not (isinstance(self.perturb, int) and 0 <= self.perturb <= 1000):
@@ -292,6 +306,7 @@ def result_row(trace: Trace, plant_params: PlantParams | ArmModel, case: str = "
     d = report.end_effector(trace.q_des, arm) - report.end_effector(trace.q_true, arm)
     axis_rmse = [float(np.sqrt(np.mean(d[:, i] ** 2))) if i < d.shape[1] else 0.0 for i in range(3)]
     n = trace.q_des.shape[1]
+    step = {k: value(v) for k, v in _step_figures(trace, plant_params, d).items()}
     return {
         "controller": trace.meta["controller"], "arith": trace.meta["arith"],
         "payload_kg": float(payload_of(plant_params)),
@@ -299,7 +314,27 @@ def result_row(trace: Trace, plant_params: PlantParams | ArmModel, case: str = "
         **{f"max_abs_err_j{j + 1}_deg": value(m.max_abs_err_deg[j]) if j < n else math.nan for j in range(6)},
         "chattering_v": value(np.mean(m.chattering_v)), "case": case,
         "rmse_x_m": value(axis_rmse[0]), "rmse_y_m": value(axis_rmse[1]), "rmse_z_m": value(axis_rmse[2]),
-        "rmse_total_m": value(sum(axis_rmse)),
+        "rmse_total_m": value(sum(axis_rmse)), **step,
+    }
+
+
+def _step_figures(trace: Trace, plant_params: PlantParams | ArmModel, d_tip: np.ndarray) -> dict[str, float]:
+    """The :data:`STEP_METRICS` of a run (NaN for joints the arm does not have); ``d_tip`` the desired minus
+    the true tip position per period."""
+    n = trace.q_des.shape[1]
+    if len(trace.t) < 2:
+        return dict.fromkeys(STEP_METRICS, math.nan)
+    err = np.abs(trace.q_des - trace.q_true).max(axis=0)
+    arm = isinstance(plant_params, ArmModel)
+    lo, hi = stepmetrics.torque_range(trace.volts, [arm and j.motor is None for j in
+                                                    (plant_params.joints if arm else range(n))])
+    pad = [math.nan] * (6 - n)
+    return {
+        **dict(zip((f"max_abs_err_j{j}_rad" for j in range(1, 7)), [*err, *pad], strict=True)),
+        "settle_time_s": stepmetrics.settle_time(trace.q_des, trace.q_true, float(trace.t[1] - trace.t[0])),
+        **dict(zip((f"torque_min_j{j}_nm" for j in range(1, 7)), [*lo, *pad], strict=True)),
+        **dict(zip((f"torque_max_j{j}_nm" for j in range(1, 7)), [*hi, *pad], strict=True)),
+        "mse_xyz_m2": float(np.mean(np.sum(d_tip**2, axis=1))),
     }
 
 
@@ -352,7 +387,7 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
     t0 = time.perf_counter()
     tr = tune(controller, arith, case.optimizer, s.particles, s.iterations, s.seed, 0.0, s.seconds,
               cost=s.cost,
-              firmware_options=overrides, plant_params=with_payload(plant, 0.0),  # tuned at no load
+              firmware_options=overrides, plant_params=with_payload(plant, s.tune_payload_kg),
               gain_bounds=_bounds_for(s, controller), **s.options_of(case.optimizer))
     fw = tr.fw
     meta = provenance(tr, version("dsptwin"))
@@ -497,11 +532,25 @@ TABLES = (("mrse_deg", "MRSE [deg]", "{:.4f}"), ("mae_deg", "MAE [deg]", "{:.4f}
 
 def _extra_title(metric: str) -> str:
     """A table title for one of :data:`EXTRA_METRICS`."""
+    if metric in STEP_METRICS:
+        return _step_title(metric)
     if metric.startswith("max_abs_err_j"):
         j = metric[len("max_abs_err_j"):].split("_")[0]
         return f"max |e{j}| [deg]"
     axis = metric[len("rmse_"):-len("_m")]
     return f"tip RMSE, {axis} [m]" if axis != "total" else "tip RMSE, x + y + z [m]"
+
+
+def _step_title(metric: str) -> str:
+    """A table title for one of :data:`STEP_METRICS`."""
+    if metric == "settle_time_s":
+        return f"settle time to {stepmetrics.SETTLE_BAND_RAD:g} rad [s]"
+    if metric == "mse_xyz_m2":
+        return "tip J = mean(ex^2 + ey^2 + ez^2) [m^2]"
+    j = metric.split("_j")[1].split("_")[0]
+    if metric.startswith("max_abs_err"):
+        return f"max |e{j}| (true) [rad]"
+    return f"{metric.split('_')[1]} tau{j} [N m]"
 
 
 def _cases_of(result: StudyResult, arith: str) -> list[Case]:
@@ -526,6 +575,8 @@ def tables(result: StudyResult, markdown: bool = False) -> str:
 
 
 def _cell(v: float, fmt: str) -> str:
+    if v == math.inf:
+        return "never"  # a settle time: a segment never settled
     return "stopped" if not math.isfinite(v) else fmt.format(v)
 
 
@@ -764,7 +815,8 @@ def report_md(result: StudyResult, figures: Sequence[str], version: str) -> str:
         how = f"gains read from `{s.gains_dir}`"
     else:
         how = (f"each controller tuned by {' and by '.join(t.upper() for t in s.tuners)} ({s.particles} "
-               f"particles x {s.iterations} iterations, seed {s.seed}, cost {s.cost.upper()}) at no load")
+               f"particles x {s.iterations} iterations, seed {s.seed}, cost {s.cost.upper()}) "
+               + (f"at {1000 * s.tune_payload_kg:.0f} g" if s.tune_payload_kg else "at no load"))
     if s.gain_sets and not s.evaluate_only:
         how += ", with the named gain sets run as given beside them"
     lines = [

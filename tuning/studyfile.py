@@ -21,6 +21,9 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
     iterations = 100
     seed = 1
     cost = "mrse"
+    payload_kg = 0.0                       # the tip payload the controllers are tuned at
+    [tune.optimizer_options.pso]           # passed to that optimiser; "none" is None (vmax_frac = "none")
+    schedule = "constant"
 
     [options]                              # controller options, for each controller that has them
     phi = 0.5
@@ -101,6 +104,16 @@ def _table(v: Any) -> dict[str, Any]:
     return dict(v)
 
 
+def _optimizer_table(v: Any) -> dict[str, Any]:
+    """``[tune.optimizer_options]``: the string ``"none"`` stands for None (TOML has no null), e.g. PSO's
+    ``vmax_frac = "none"``: no velocity clamp; also in an optimiser's own sub-table."""
+    def none(x: Any) -> Any:
+        return None if x == "none" else x
+
+    return {k: {kk: none(y) for kk, y in x.items()} if isinstance(x, Mapping) else none(x)
+            for k, x in _table(v).items()}
+
+
 def _bounds(v: Any) -> dict[str, tuple[float, float]]:
     if not isinstance(v, Mapping):
         raise TypeError("a table of gain = [lo, hi]")
@@ -125,7 +138,8 @@ SCHEMA: dict[str, dict[str, Callable[[Any], Any]]] = {
               "seconds": _number, "controllers": _texts, "arith": _text, "payloads_kg": _numbers,
               "perturb": _integer, "metrics": _texts},
     "tune": {"optimizer": _text_or_texts, "particles": _integer, "iterations": _integer, "seed": _integer,
-             "cost": _text, "optimizer_options": _table, "bounds": _bounds},
+             "cost": _text, "optimizer_options": _optimizer_table, "bounds": _bounds,
+             "payload_kg": _number},
 }
 _GAIN_SET_KEYS = ("name", "controller", "arith", "source", "gains", "options")
 
@@ -270,6 +284,8 @@ def load_study(path: str | Path = DEFAULT_STUDY, overrides: Sequence[str] = (),
         values["gain_bounds"] = values.pop("bounds")
     if "payloads_kg" in values:
         values["payloads_kg"] = tuple(values["payloads_kg"])
+    if "payload_kg" in values:
+        values["tune_payload_kg"] = values.pop("payload_kg")
     try:
         study = StudySettings(options=dict(options), gain_sets=gain_sets, **values, **settings)
     except ValueError as exc:
