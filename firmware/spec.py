@@ -150,6 +150,45 @@ class Gain:
 
 
 @dataclass(frozen=True)
+class GainBlock:
+    """A block of tunable gains present once per controller, not per joint (e.g. a neural network's weights).
+
+    Attributes
+    ----------
+    name : str
+        Stem of the flat names ``<name>_1 .. <name>_<size>`` (gains files, reports; study bounds by stem).
+    unit : str
+        SI unit of every entry.
+    default : tuple of float
+        Starting value of each entry; its length is the block's size.
+    lo, hi : float
+        Allowed range of every entry, the tuner's search box.
+    q : int
+        Q format of the entries in the IQ gain array (they are encoded as their SI values).
+    doc : str
+        Meaning, one line (the layout of the entries included).
+    """
+
+    name: str
+    unit: str
+    default: tuple[float, ...]
+    lo: float
+    hi: float
+    q: int
+    doc: str
+
+    @property
+    def size(self) -> int:
+        """Entries of the block."""
+        return len(self.default)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Flat names of the entries."""
+        return tuple(f"{self.name}_{i + 1}" for i in range(self.size))
+
+
+@dataclass(frozen=True)
 class EncodeContext:
     """What an encoded constant is derived from, for one joint (argument of :attr:`Encoded.derive`).
 
@@ -257,6 +296,10 @@ class ControllerSpec:
     task_hooks : tuple of str
         The task kernels the step calls (:attr:`firmware.tasks.Task.hooks`); a task without one of them is
         refused. A controller with hooks has a step factory ``make_step(A, task=...)``.
+    blocks : tuple of GainBlock
+        Gains present once per controller (:class:`GainBlock`), after the joints' gains in
+        :attr:`gain_names` and after the joints' blocks in the encoded gain array (at ``<NAME>_B_<NAME>``
+        in C); they are sized for :attr:`n_joints` (:meth:`for_joints` keeps that count).
     isr_saturates : bool
         The step writes its outputs unsaturated (e.g. joint torques) and leaves the limit to the ISR, which
         saturates every joint at its own full scale; such a controller runs on boards whose joints' full
@@ -279,6 +322,7 @@ class ControllerSpec:
         default=lambda options: bool(options.get("feedforward", False)), repr=False, compare=False)
     task_hooks: tuple[str, ...] = ()
     isr_saturates: bool = False
+    blocks: tuple[GainBlock, ...] = ()
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"
@@ -286,7 +330,8 @@ class ControllerSpec:
             raise ValueError(f"{where}: name must be a lower-case C identifier")
         if self.n_joints < 1:
             raise ValueError(f"{where}: n_joints = {self.n_joints} is outside [1, inf)")
-        for kind, keys in (("gain", [g.name for g in self.gains]), ("encoded", [e.key for e in self.encoded]),
+        for kind, keys in (("gain", [g.name for g in self.gains] + [b.name for b in self.blocks]),
+                           ("encoded", [e.key for e in self.encoded]),
                            ("encoded name", [e.name for e in self.encoded]),
                            ("state", [s.key for s in self.state]), ("option", [o.name for o in self.options]),
                            ("constant", [k for k, _ in self.c_constants])):
@@ -296,8 +341,11 @@ class ControllerSpec:
             bad = [k for k in keys if not _C_IDENT.match(k)]
             if bad:
                 raise ValueError(f"{where}: {kind} names {bad} are not identifiers")
-        if not self.gains or not self.encoded:
+        if not (self.gains or self.blocks) or not self.encoded:
             raise ValueError(f"{where}: needs at least one gain and one encoded constant")
+        for b in self.blocks:
+            if not b.default or not all(b.lo <= v <= b.hi for v in b.default):
+                raise ValueError(f"{where}: gain block {b.name} needs defaults within [{b.lo}, {b.hi}]")
         for g in self.gains:
             if len(g.default) != self.n_joints:
                 raise ValueError(f"{where}: gain {g.name} has {len(g.default)} defaults for {self.n_joints} "
@@ -332,6 +380,9 @@ class ControllerSpec:
             raise ValueError(f"controller {self.name!r}: unknown gains {unknown}; its gains are {names}")
         if n_joints == self.n_joints and not defaults:
             return self
+        if self.blocks and n_joints != self.n_joints:
+            raise ValueError(f"controller {self.name!r}: its gain blocks {[b.name for b in self.blocks]} are "
+                             f"sized for {self.n_joints} joints, not {n_joints}")
         missing = [g for g in names if g not in defaults] if n_joints != self.n_joints else []
         if missing:
             raise ValueError(f"controller {self.name!r} on {n_joints} joints needs starting gains for "
@@ -352,23 +403,27 @@ class ControllerSpec:
     # ----------------------------------------------------------------------------------- derived layouts
     @functools.cached_property
     def gain_names(self) -> tuple[str, ...]:
-        """Flat SI gain names, joint-major: ``kp1, ki1, kd1, kp2, ki2, kd2``."""
-        return tuple(f"{g.name}{j + 1}" for j in range(self.n_joints) for g in self.gains)
+        """Flat SI gain names, joint-major: ``kp1, ki1, kd1, kp2, ki2, kd2``, then the blocks' entries."""
+        return (tuple(f"{g.name}{j + 1}" for j in range(self.n_joints) for g in self.gains)
+                + tuple(n for b in self.blocks for n in b.names))
 
     @functools.cached_property
     def default_gains(self) -> np.ndarray:
         """Default SI gains in :attr:`gain_names` order (read-only; copy it to change it)."""
-        return _frozen([g.default[j] for j in range(self.n_joints) for g in self.gains])
+        return _frozen([g.default[j] for j in range(self.n_joints) for g in self.gains]
+                       + [v for b in self.blocks for v in b.default])
 
     @functools.cached_property
     def gain_lo(self) -> np.ndarray:
         """Lower bounds in :attr:`gain_names` order."""
-        return _frozen([g.lo for _ in range(self.n_joints) for g in self.gains])
+        return _frozen([g.lo for _ in range(self.n_joints) for g in self.gains]
+                       + [b.lo for b in self.blocks for _ in b.default])
 
     @functools.cached_property
     def gain_hi(self) -> np.ndarray:
         """Upper bounds in :attr:`gain_names` order."""
-        return _frozen([g.hi for _ in range(self.n_joints) for g in self.gains])
+        return _frozen([g.hi for _ in range(self.n_joints) for g in self.gains]
+                       + [b.hi for b in self.blocks for _ in b.default])
 
     @property
     def npj(self) -> int:
@@ -387,13 +442,38 @@ class ControllerSpec:
 
     @property
     def n_gains(self) -> int:
-        """Length of the encoded gain array (all joints)."""
-        return self.n_joints * self.ngj
+        """Length of the encoded gain array (all joints, then the blocks)."""
+        return self.n_joints * self.ngj + sum(b.size for b in self.blocks)
+
+    def block_offset(self, name: str) -> int:
+        """Where gain block ``name`` starts in the encoded gain array (ValueError naming the blocks)."""
+        o = self.n_joints * self.ngj
+        for b in self.blocks:
+            if b.name == name:
+                return o
+            o += b.size
+        raise ValueError(f"controller {self.name!r} has no gain block {name!r}; its blocks are "
+                         f"{[b.name for b in self.blocks]}")
+
+    def gain_stem(self, name: str) -> Gain | GainBlock | None:
+        """The per-joint gain or the block called ``name`` (a bounds key), or None."""
+        return next((g for g in (*self.gains, *self.blocks) if g.name == name), None)
+
+    def indices_of(self, name: str) -> list[int]:
+        """Indices in :attr:`gain_names` of gain ``name``'s entry per joint, or of block ``name``'s."""
+        stem = self.gain_stem(name)
+        if stem is None:
+            raise ValueError(f"{name!r} is not a gain of {self.name} "
+                             f"({[g.name for g in (*self.gains, *self.blocks)]})")
+        names = stem.names if isinstance(stem, GainBlock) else tuple(f"{name}{j + 1}"
+                                                                      for j in range(self.n_joints))
+        return [self.gain_names.index(n) for n in names]
 
     @functools.cached_property
     def encoded_layout(self) -> tuple[tuple[str, int], ...]:
         """``(name, Q)`` of every entry of the encoded gain array (``ki_dt1``, ...; the header exporter)."""
-        return tuple((f"{e.name}{j + 1}", e.q) for j in range(self.n_joints) for e in self.encoded)
+        return (tuple((f"{e.name}{j + 1}", e.q) for j in range(self.n_joints) for e in self.encoded)
+                + tuple((n, b.q) for b in self.blocks for n in b.names))
 
     def joint_gains(self, values_si: Sequence[float], joint: int) -> dict[str, float]:
         """Joint ``joint``'s gains by stem from a flat SI array in :attr:`gain_names` order."""
@@ -432,7 +512,10 @@ class ControllerSpec:
         for j in range(self.n_joints):
             ctx = EncodeContext(self.joint_gains(v, j), resolved, j, self.dt, model)
             si += [e.derive(ctx) for e in self.encoded]
-        return A.encode(si, [e.q for e in self.encoded] * self.n_joints)
+        nj = len(self.gains) * self.n_joints
+        si += list(v[nj:])
+        return A.encode(si, [e.q for e in self.encoded] * self.n_joints + [b.q for b in self.blocks
+                                                                           for _ in b.default])
 
     # ---------------------------------------------------------------------------------------- generated C
     @property
@@ -459,7 +542,17 @@ class ControllerSpec:
                   "/* Encoded gains per joint. */"]
         lines += [f"#define {up}_G_{e.key} {i} /* {e.name}: {_c_comment(e.doc)}, Q{e.q} */"
                   for i, e in enumerate(self.encoded)]
-        lines += [f"#define {up}_NGJ {self.ngj}", f"#define {up}_N_GAINS ({up}_N_JOINTS * {up}_NGJ)"]
+        lines += [f"#define {up}_NGJ {self.ngj}"]
+        if self.blocks:
+            lines += ["", "/* Gain blocks, once per controller, after the joints' blocks. */"]
+            o = f"{up}_N_JOINTS * {up}_NGJ"
+            for b in self.blocks:
+                lines += [f"#define {up}_B_{b.name.upper()} ({o}) /* {_c_comment(b.doc)}, Q{b.q} */",
+                          f"#define {up}_B_{b.name.upper()}_N {b.size}"]
+                o = f"{up}_B_{b.name.upper()} + {b.size}"
+            lines += [f"#define {up}_N_GAINS ({o})"]
+        else:
+            lines += [f"#define {up}_N_GAINS ({up}_N_JOINTS * {up}_NGJ)"]
         if self.c_constants:
             lines += ["", *(f"#define {up}_{k} {v}" for k, v in self.c_constants)]
         for sfx, ctype, struct in (("iq", "int32_t", f"{up}_IQ"), ("f32", "float", f"{up}_F32")):
@@ -504,6 +597,11 @@ class ControllerSpec:
                "| gain | unit | default per joint | range | meaning |", "|---|---|---|---|---|"]
         out += [f"| `{g.name}` | {g.unit} | {', '.join(f'{d:g}' for d in g.default)} | [{g.lo:g}, {g.hi:g}] "
                 f"| {g.doc} |" for g in self.gains]
+        if self.blocks:
+            out += ["", "Gain blocks, once per controller (names `<block>_1` .. `<block>_<size>`):", "",
+                    "| block | unit | size | range | Q | meaning |", "|---|---|---|---|---|---|"]
+            out += [f"| `{b.name}` | {b.unit} | {b.size} | [{b.lo:g}, {b.hi:g}] | {b.q} | {b.doc} |"
+                    for b in self.blocks]
         out += ["", f"Encoded gain block per joint (`{self.c_prefix}_G_*`, {self.ngj} entries):", "",
                 "| index | key | name | Q | meaning |", "|---|---|---|---|---|"]
         out += [f"| {i} | `{e.key}` | `{e.name}` | {e.q} | {e.doc} |" for i, e in enumerate(self.encoded)]

@@ -155,6 +155,9 @@ class StudySettings:
         key that names an optimiser holds a table of that optimiser's own options.
     gain_bounds : dict
         ``{gain name: (lo, hi)}`` search bounds of every joint's gain, within the controller's own.
+    tuned_by : dict
+        ``{controller: (optimizer, ...)}``: the optimisers that tune that controller (a subset of
+        :attr:`tuners`); a controller not named is tuned by every one.
     tune_payload_kg : float
         The tip payload the controllers are tuned at, in [0, 1] kg (the 2-DOF study: none; a study whose
         payload is attached throughout, e.g. the computed-torque one, tunes with it).
@@ -180,6 +183,7 @@ class StudySettings:
     optimizers: tuple[str, ...] = ()
     gain_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     tune_payload_kg: float = 0.0
+    tuned_by: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in controller_names()]
@@ -211,6 +215,10 @@ class StudySettings:
         for opt in self.tuners:
             if opt not in METHODS:
                 raise ValueError(f"optimizer = {opt!r} is not one of {list(METHODS)}")
+        for c, opts in self.tuned_by.items():
+            if c not in self.controllers or not opts or not set(opts) <= set(self.tuners):
+                raise ValueError(f"tuned_by: {c} = {list(opts)}: the controller must be one of "
+                                 f"{list(self.controllers)} and its optimisers some of {list(self.tuners)}")
         bad = [m for m in self.metrics if m not in METRICS]
         if bad or not self.metrics:
             raise ValueError(f"metrics = {list(self.metrics)!r}: each must be one of {list(METRICS)}")
@@ -244,7 +252,8 @@ class StudySettings:
                 out += [Case(f"{opt}-{c}" + (f"-{arith}" if several else ""),
                              f"{opt.upper()}-{c.upper()}" if many else c.upper(), c, arith,
                              f"{opt}_{c}_{arith}" if many else f"{c}_{arith}", optimizer=opt)
-                        for opt in self.tuners for c in self.controllers]
+                        for opt in self.tuners for c in self.controllers
+                        if opt in self.tuned_by.get(c, self.tuners)]
             for g in self.gain_sets:
                 if g.arith in (None, arith):
                     name = g.name + (f"-{arith}" if several and g.arith is None else "")
@@ -393,7 +402,7 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
     meta = provenance(tr, version("dsptwin"))
     meta["start_cost"] = tr.start_cost
     meta["wall_s"] = time.perf_counter() - t0
-    lo, hi = search_bounds(fw, s.gain_bounds or None)  # the box the optimiser searched
+    lo, hi = search_bounds(fw, _bounds_for(s, controller))  # the box the optimiser searched
     span = np.where(hi > lo, hi - lo, 1.0)
     meta["position_in_bounds"] = [float(v) for v in (tr.result.best_x - lo) / span]
     progress(f"{case.name}: tuned, {s.cost} {tr.result.best_cost:.5g} {COST_UNITS[s.cost]} "
@@ -447,7 +456,8 @@ def _bounds_for(s: StudySettings, controller: str) -> dict[str, tuple[float, flo
     """The study's search bounds of the gains ``controller`` has (None: the controller's own)."""
     from firmware.registry import get_spec
 
-    names = {g.name for g in get_spec(controller).gains}
+    spec = get_spec(controller)
+    names = {g.name for g in (*spec.gains, *spec.blocks)}
     return {k: v for k, v in s.gain_bounds.items() if k in names} or None
 
 

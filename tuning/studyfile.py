@@ -22,6 +22,7 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
     seed = 1
     cost = "mrse"
     payload_kg = 0.0                       # the tip payload the controllers are tuned at
+    tuned_by = { smc = ["pso"] }           # optional: the optimisers that tune a controller (default all)
     [tune.optimizer_options.pso]           # passed to that optimiser; "none" is None (vmax_frac = "none")
     schedule = "constant"
 
@@ -114,6 +115,12 @@ def _optimizer_table(v: Any) -> dict[str, Any]:
             for k, x in _table(v).items()}
 
 
+def _tuned_by(v: Any) -> dict[str, tuple[str, ...]]:
+    if not isinstance(v, Mapping) or not all(isinstance(x, list) for x in v.values()):
+        raise TypeError("a table of controller = [optimizer, ...]")
+    return {str(k): tuple(_texts(x)) for k, x in v.items()}
+
+
 def _bounds(v: Any) -> dict[str, tuple[float, float]]:
     if not isinstance(v, Mapping):
         raise TypeError("a table of gain = [lo, hi]")
@@ -139,7 +146,7 @@ SCHEMA: dict[str, dict[str, Callable[[Any], Any]]] = {
               "perturb": _integer, "metrics": _texts},
     "tune": {"optimizer": _text_or_texts, "particles": _integer, "iterations": _integer, "seed": _integer,
              "cost": _text, "optimizer_options": _optimizer_table, "bounds": _bounds,
-             "payload_kg": _number},
+             "payload_kg": _number, "tuned_by": _tuned_by},
 }
 _GAIN_SET_KEYS = ("name", "controller", "arith", "source", "gains", "options")
 

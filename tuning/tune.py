@@ -129,16 +129,15 @@ def search_bounds(fw: Firmware,
         For an unknown gain name or bounds outside the controller's range or with lo > hi.
     """
     lo, hi = (b.copy() for b in fw.gain_bounds)
-    names = [g.name for g in fw.spec.gains]
     for name, (b_lo, b_hi) in (gain_bounds or {}).items():
-        if name not in names:
+        g = fw.spec.gain_stem(name)
+        if g is None:
+            names = [x.name for x in (*fw.spec.gains, *fw.spec.blocks)]
             raise ValueError(f"gain_bounds: {name!r} is not a gain of {fw.controller} ({names})")
-        g = fw.spec.gains[names.index(name)]
         if not (g.lo <= b_lo <= b_hi <= g.hi):
             raise ValueError(f"gain_bounds: {name} = [{b_lo}, {b_hi}] must lie within the controller's "
                              f"[{g.lo}, {g.hi}] {g.unit} with lo <= hi")
-        for j in range(fw.n_joints):
-            i = fw.gain_names.index(f"{name}{j + 1}")
+        for i in fw.spec.indices_of(name):  # every joint's entry, or every entry of a gain block
             lo[i], hi[i] = b_lo, b_hi
     return lo, hi
 

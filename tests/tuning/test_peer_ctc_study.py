@@ -24,13 +24,17 @@ def test_the_study_file_states_the_reference_settings() -> None:
     assert s.options_of("pso") == {"schedule": "constant", "w": 1.0, "c1": 2.0, "c2": 2.0,
                                    "init_velocity": "zero", "boundary": "clip", "vmax_frac": None}
     assert s.options_of("gwo") == {} and s.tune_payload_kg == 0.16 and s.payloads_kg == (0.16,)
-    assert [c.name for c in s.cases()] == ["pso-ctc-fixed", "gwo-ctc-fixed", "ctc-pso-fixed",
-                                           "ctc-nn-gwo-settled-fixed", "pso-ctc-float", "gwo-ctc-float",
-                                           "ctc-pso-float", "ctc-nn-gwo-settled-float"]
+    assert s.tuned_by == {"ctc_nn": ("gwo",)}  # CTC-NN-GWO: no PSO case of the network
+    assert [c.name for c in s.cases()] == [
+        "pso-ctc-fixed", "gwo-ctc-fixed", "gwo-ctc_nn-fixed", "ctc-pso-fixed", "ctc-nn-gwo-settled-fixed",
+        "pso-ctc-float", "gwo-ctc-float", "gwo-ctc_nn-float", "ctc-pso-float", "ctc-nn-gwo-settled-float"]
     system = load_system(f.arm)
     assert system.arm.payload == 0.16 and system.task.name == "setpoints"
-    lo, hi = search_bounds(system.firmware("ctc", "fixed"), s.gain_bounds)
+    lo, hi = search_bounds(system.firmware("ctc", "fixed"), {k: s.gain_bounds[k] for k in ("kp", "kd")})
     assert list(hi) == [25.0] * 6 and not lo.any()
+    nn = {k: v for k, v in s.gain_bounds.items() if k not in ("kp", "kd")}
+    lo, hi = search_bounds(system.firmware("ctc_nn", "fixed"), nn)
+    assert list(lo) == [-1.0] * 106 + [0.0] * 6 and list(hi) == [1.0] * 106 + [25.0] * 6
 
 
 def test_cost_is_j_and_the_metrics_their_definitions() -> None:
@@ -59,15 +63,18 @@ def test_tiny_budget_run_of_the_whole_study(tmp_path) -> None:
                                "study.arith=float"])
     system = load_system(study.arm)
     result = run_study(study.settings, plant=system.arm)
-    assert [r["case"] for r in result.rows] == ["pso-ctc", "gwo-ctc", "ctc-pso", "ctc-nn-gwo-settled"]
+    assert [r["case"] for r in result.rows] == ["pso-ctc", "gwo-ctc", "gwo-ctc_nn", "ctc-pso",
+                                                "ctc-nn-gwo-settled"]
     for case, tg in result.gains.items():
         if case.gain_set is None:
-            assert tg.meta["optimizer"] == case.optimizer and np.all((tg.values >= 0) & (tg.values <= 25))
+            lo = -1.0 if case.controller == "ctc_nn" else 0.0
+            assert tg.meta["optimizer"] == case.optimizer and np.all((tg.values >= lo) & (tg.values <= 25))
     summary = write_study_outputs(tmp_path / "out", result, "test")
     with (tmp_path / "out" / "metrics.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert {r["metric"] for r in rows} == set(study.settings.metrics)
-    assert set(summary["gains"]) == {"pso/ctc/float", "gwo/ctc/float", "ctc-pso", "ctc-nn-gwo-settled"}
+    assert set(summary["gains"]) == {"pso/ctc/float", "gwo/ctc/float", "gwo/ctc_nn/float", "ctc-pso",
+                                     "ctc-nn-gwo-settled"}
     report_md = (tmp_path / "out" / "report.md").read_text()
     assert "**settle time to 0.005 rad [s], float32**" in report_md and "at 160 g" in report_md
     assert "**max tau2 [N m], float32**" in report_md
