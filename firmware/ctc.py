@@ -148,6 +148,6 @@ def make_ctc_step(A: Arith, task=None):
 SPEC = ControllerSpec(
     name="ctc", summary="computed-torque control through the task's inverse dynamics (peer study sec. 3)",
     gains=GAINS, encoded=ENCODED, state=RATE_STATE, options=(FC_HZ,), make_step=make_ctc_step,
-    n_joints=3, task_hooks=(HOOK,), isr_saturates=True)
+    n_joints=3, task_hooks=(HOOK,), isr_saturates=True, commands_torque=True)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains

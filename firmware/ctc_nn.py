@@ -147,6 +147,6 @@ SPEC = ControllerSpec(
     name="ctc_nn",
     summary="computed-torque control, gains from a 3-10-6 network of the errors (peer study sec. 4)",
     gains=(), encoded=ENCODED, state=RATE_STATE, options=(FC_HZ,), make_step=make_ctc_nn_step,
-    n_joints=N_JOINTS, task_hooks=(HOOK,), isr_saturates=True, blocks=BLOCKS)
+    n_joints=N_JOINTS, task_hooks=(HOOK,), isr_saturates=True, commands_torque=True, blocks=BLOCKS)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains

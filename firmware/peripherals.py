@@ -229,11 +229,11 @@ C_TASKS: dict[str, tuple[str, str]] = {
     "joint-quintic": ("task_quintic_reference", "task_zero_feedforward"),
     "setpoints": ("task_setpoint_reference", "task_zero_feedforward"),
 }
-#: The C twins of the tasks' hooks (:attr:`firmware.tasks.Task.hooks`): task -> {hook: C function}; the
-#: board header names each as ``BOARD_TASK_HOOK_<HOOK>`` (a controller's C body calls it by that name).
-C_TASK_HOOKS: dict[str, dict[str, str]] = {
-    "setpoints": {"inverse_dynamics": "task_setpoint_inverse_dynamics"},
-}
+#: The C twins of the tasks' own hooks (:attr:`firmware.tasks.Task.hooks`): task -> {hook: C function}; the
+#: board header names each as ``BOARD_TASK_HOOK_<HOOK>`` (a controller's C body calls it by that name). The
+#: hook ``inverse_dynamics`` of a task with a model (:func:`firmware.tasks.with_model`) is
+#: ``rnea_inverse_dynamics`` on the task's model block, and its feed-forward ``task_model_feedforward``.
+C_TASK_HOOKS: dict[str, dict[str, str]] = {}
 #: The board header of the study's board and task, shipped in ``firmware/c`` (``board.h``'s default).
 DEFAULT_BOARD_HEADER = "board_prm2dof.h"
 
@@ -242,17 +242,45 @@ def _c_ident(text: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in text).upper()
 
 
+def _c_hook(task, hook: str) -> str:
+    """The board header's ``BOARD_TASK_HOOK_<HOOK>``: the task's C function, or for the inverse dynamics of
+    a task with a model, ``rnea_inverse_dynamics`` on its model block."""
+    name = f"BOARD_TASK_HOOK_{_c_ident(hook)}"
+    if hook == "inverse_dynamics" and task.model_offset >= 0:
+        return (f"#define {name}(p, n, q, qd, qdd, tau) rnea_inverse_dynamics((p) + {task.model_offset}, "
+                "(n), (q), (qd), (qdd), (tau))")
+    return f"#define {name} {C_TASK_HOOKS[task.name][hook]}"
+
+
+def _c_feedforward(task, ff_fn: str) -> str:
+    """The board header's ``BOARD_TASK_FEEDFORWARD``: the task's own, or the model-based one on its model
+    and drive blocks."""
+    if task.drives_offset >= 0:
+        return (f"#define BOARD_TASK_FEEDFORWARD(p, n, r) task_model_feedforward((p) + {task.model_offset}, "
+                f"(p) + {task.drives_offset}, (n), (r))")
+    return f"#define BOARD_TASK_FEEDFORWARD {ff_fn}"
+
+
 def _task_data_names(task) -> list[str]:
-    from firmware import model, tasks
+    """A name per entry of the task's data: its own parameters, then its model and drive blocks."""
+    from firmware import model, rnea, tasks
 
     n = task.n_joints
-    if task.name == "prm2dof-circle" and len(task.data) == len(model.NOMINAL):
-        return list(model.NOMINAL)
-    if task.name == "dh3-helix":
-        return list(tasks.HELIX_KEYS)
-    if task.name == "joint-quintic":
-        return ["seconds", *(f"home{j + 1}" for j in range(n)), *(f"goal{j + 1}" for j in range(n))]
-    return [f"data[{i}]" for i in range(len(task.data))]
+    own = len(task.data) if task.model_offset < 0 else task.model_offset
+    if task.name == "prm2dof-circle" and own == len(model.NOMINAL):
+        names = list(model.NOMINAL)
+    elif task.name == "dh3-helix":
+        names = list(tasks.HELIX_KEYS)
+    elif task.name == "joint-quintic":
+        names = ["seconds", *(f"home{j + 1}" for j in range(n)), *(f"goal{j + 1}" for j in range(n))]
+    else:
+        names = [f"data[{i}]" for i in range(own)]
+    if task.model_offset >= 0:
+        names += ["model.n", "model.gx", "model.gy", "model.gz",
+                  *(f"link{j + 1}.{k}" for j in range(n) for k in rnea.LINK_KEYS)]
+    if task.drives_offset >= 0:
+        names += [f"drive{j + 1}.{k}" for j in range(n) for k in rnea.DRIVE_KEYS]
+    return names
 
 
 def board_header_name(io: BoardIO, task) -> str:
@@ -289,7 +317,8 @@ def board_header(io: BoardIO, task) -> str:
     if task.name not in C_TASKS:
         raise ValueError(f"task {task.name!r} has no C twin in firmware/c/tasks.c; those with one: "
                          f"{sorted(C_TASKS)}")
-    missing = sorted(set(task.hooks) - set(C_TASK_HOOKS.get(task.name, {})))
+    own = set(C_TASK_HOOKS.get(task.name, {})) | ({"inverse_dynamics"} if task.model_offset >= 0 else set())
+    missing = sorted(set(task.hooks) - own)
     if missing:
         raise ValueError(f"task {task.name!r}: the hooks {missing} have no C twin (firmware.peripherals."
                          "C_TASK_HOOKS)")
@@ -344,8 +373,8 @@ def board_header(io: BoardIO, task) -> str:
         " * writes r[0:3n] at tick k, feedforward(data, n, r) writes r[3n:5n]. */",
         f"#define BOARD_TASK_NAME \"{task.name}\"",
         f"#define BOARD_TASK_REFERENCE {ref_fn}",
-        f"#define BOARD_TASK_FEEDFORWARD {ff_fn}",
-        *(f"#define BOARD_TASK_HOOK_{_c_ident(h)} {C_TASK_HOOKS[task.name][h]}" for h in sorted(task.hooks)),
+        _c_feedforward(task, ff_fn),
+        *(_c_hook(task, h) for h in sorted(task.hooks)),
         f"#define BOARD_TASK_N_TICKS {task.n_ticks}",
         f"#define BOARD_TASK_N_DATA {len(task.data)}",
         "#define BOARD_TASK_DATA_INIT { \\",

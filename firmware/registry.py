@@ -242,6 +242,10 @@ def make_firmware(controller: str, arith: str, *, task: Task | None = None, boar
         hint = " (set feedforward = false)" if "feedforward" in resolved else ""
         raise ValueError(f"controller {controller!r} with options {resolved} needs the task's feed-forward "
                          f"model; task {task.name!r} has none{hint}")
+    volts = [j for j, joint in enumerate(io.board.joints, start=1) if not joint.torque_driven]
+    if spec.commands_torque and volts:
+        raise ValueError(f"controller {controller!r} commands joint torques; board {io.board.name!r} drives "
+                         f"joints {volts} by motor voltage (it takes only torque-driven joints)")
     missing = [h for h in spec.task_hooks if h not in task.hooks]
     if missing:
         raise ValueError(f"controller {controller!r} needs the task hooks {missing}; task {task.name!r} has "

@@ -22,6 +22,14 @@ the order of the C twin ``task_rnea_inverse_dynamics`` (``firmware/c/tasks.c``),
 The model block (:func:`pack_model`, float32, at offset ``o`` of a task's data): ``n``, the gravity vector
 ``(gx, gy, gz)`` in the base frame, then per joint :data:`LINK_KEYS` (``sin alpha`` and ``cos alpha`` are
 computed once on the host; a tip payload is folded into the last link's mass, COM and inertia on the host).
+A drive block (:func:`pack_drives`, float32) beside it turns joint torques into the drives' commands, the
+feed-forward of a task with a model (:mod:`firmware.tasks`): per joint :data:`DRIVE_KEYS`, a PMDC motor
+through a gear (the armature voltage of the study's eq. 7 without its jerk terms, as
+:func:`firmware.model.motor_voltage`, on the motor-side motion ``th = n q`` and the load torque
+``tau_m`` at the motor: ``V = (R_a J_m / K_m) th'' + (R_a B_m / K_m) th' + R_a tau_m / K_m + K_b th'
++ (L_a B_m / K_m) th''``, with the gear's mesh loss as the plant's constant-efficiency model,
+``tau_m = tau / (eta n)`` while the motor drives the link (``tau qd >= 0``), ``eta tau / n`` while the link
+drives the motor) or a torque-driven joint (the command is the torque itself).
 The host side (:func:`pack_model`) takes a plain description of the chain, so the firmware never sees the
 plant's types: :mod:`hil.system` hands it the arm file's own links (the perfect-model assumption of the
 computed-torque study) or a model a study states.
@@ -50,6 +58,16 @@ N_HEAD = 4
 CHAIN_LINK_KEYS = ("a", "d", "alpha", "theta_offset", "mass", "com", "inertia")
 
 _F0 = np.float32(0.0)
+
+
+#: Per joint in the drive block: ``kind`` (:data:`DRIVE_TORQUE` or :data:`DRIVE_MOTOR`), then the motor's
+#: armature resistance and inductance, torque and back-emf constants, rotor inertia, viscous friction, the
+#: gear ratio and the gear's efficiency (all 0 for a torque-driven joint but ``kind``).
+DRIVE_KEYS = ("kind", "R_a", "L_a", "K_m", "K_b", "J_m", "B_m", "ratio", "efficiency")
+(D_KIND, D_RA, D_LA, D_KM, D_KB, D_JM, D_BM, D_N, D_ETA) = range(len(DRIVE_KEYS))
+N_DRIVE = len(DRIVE_KEYS)
+DRIVE_TORQUE, DRIVE_MOTOR = 0, 1
+_MOTOR_KEYS = DRIVE_KEYS[1:]
 
 
 def model_size(n: int) -> int:
@@ -105,6 +123,49 @@ def pack_model(chain: Mapping[str, Any]) -> np.ndarray:
     return data
 
 
+def pack_drives(drives: Sequence[Mapping[str, Any] | None]) -> np.ndarray:
+    """The float32 drive block of the joints' drives (host side).
+
+    Parameters
+    ----------
+    drives : sequence
+        Per joint, base first: ``None`` for a torque-driven joint, or a mapping with every
+        :data:`DRIVE_KEYS` entry but ``kind`` (SI; ``R_a, K_m, J_m, ratio`` > 0, ``efficiency`` in (0, 1],
+        ``L_a, K_b, B_m`` >= 0).
+
+    Raises
+    ------
+    ValueError
+        Naming the joint and the field, for a missing or unknown key or a value out of its range.
+    """
+    drives = list(drives)
+    if not 1 <= len(drives) <= 6:
+        raise ValueError(f"drives: {len(drives)} joints; allowed 1 .. 6")
+    out: list[float] = []
+    for i, drive in enumerate(drives, start=1):
+        where = f"drives[{i}]"
+        if drive is None:
+            out += [float(DRIVE_TORQUE)] + [0.0] * (N_DRIVE - 1)
+            continue
+        if set(drive) != set(_MOTOR_KEYS):
+            raise ValueError(f"{where}: takes {list(_MOTOR_KEYS)} (or none: a torque-driven joint); got "
+                             f"{sorted(drive)}")
+        values = {k: _scalar(drive[k], f"{where}.{k}") for k in _MOTOR_KEYS}
+        for k in ("R_a", "K_m", "J_m", "ratio"):
+            if not values[k] > 0.0:
+                raise ValueError(f"{where}.{k} = {values[k]!r} is outside the allowed range (0, inf)")
+        for k in ("L_a", "K_b", "B_m"):
+            if values[k] < 0.0:
+                raise ValueError(f"{where}.{k} = {values[k]!r} is outside the allowed range [0, inf)")
+        if not 0.0 < values["efficiency"] <= 1.0:
+            raise ValueError(f"{where}.efficiency = {values['efficiency']!r} is outside the allowed range "
+                             "(0, 1]")
+        out += [float(DRIVE_MOTOR), *(values[k] for k in _MOTOR_KEYS)]
+    data = np.array(out, np.float32)
+    data.setflags(write=False)
+    return data
+
+
 def _with_point_mass(m: float, c: np.ndarray, inertia: np.ndarray,
                      mp: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Link plus a point mass ``mp`` at its frame origin: mass, COM and inertia about the new COM (exact
@@ -153,6 +214,27 @@ def _inertia_mul(p, o, x, y, z):
     return (p[o + L_IXX] * x + p[o + L_IXY] * y + p[o + L_IXZ] * z,
             p[o + L_IXY] * x + p[o + L_IYY] * y + p[o + L_IYZ] * z,
             p[o + L_IXZ] * x + p[o + L_IYZ] * y + p[o + L_IZZ] * z)
+
+
+@kernel
+def drive_command(p, o, j, qd, qdd, tau):
+    """The command of joint ``j``'s drive (drive block at ``p[o:]``) for the joint's rate [rad/s],
+    acceleration [rad/s^2] and load torque [N m]: the armature voltage [V] of a motor, the torque [N m] of a
+    torque-driven joint (module docstring)."""
+    b = o + N_DRIVE * j
+    if p[b + D_KIND] == np.float32(DRIVE_TORQUE):
+        return tau
+    ra = p[b + D_RA]
+    km = p[b + D_KM]
+    jm = p[b + D_JM]
+    bm = p[b + D_BM]
+    n = p[b + D_N]
+    eta = p[b + D_ETA]
+    thd = n * qd
+    thdd = n * qdd
+    tau_m = tau / (eta * n) if tau * qd >= _F0 else eta * tau / n
+    return ((ra * jm / km) * thdd + (ra * bm / km) * thd + (ra / km) * tau_m + p[b + D_KB] * thd
+            + (p[b + D_LA] * bm / km) * thdd)
 
 
 @kernel

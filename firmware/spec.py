@@ -304,6 +304,10 @@ class ControllerSpec:
         The step writes its outputs unsaturated (e.g. joint torques) and leaves the limit to the ISR, which
         saturates every joint at its own full scale; such a controller runs on boards whose joints' full
         scales differ (its step factory takes no ``v_limit``).
+    commands_torque : bool
+        The step's outputs are joint torques [N m] (computed-torque laws): only a board whose joints are all
+        torque-driven (:attr:`hardware.board.JointIO.torque_driven`) takes them; a motor's bridge would read
+        them as volts.
     """
 
     name: str
@@ -323,6 +327,7 @@ class ControllerSpec:
     task_hooks: tuple[str, ...] = ()
     isr_saturates: bool = False
     blocks: tuple[GainBlock, ...] = ()
+    commands_torque: bool = False
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"

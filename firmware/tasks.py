@@ -24,10 +24,17 @@ Shipped tasks (:data:`TASKS`, :func:`make_task`):
   No feed-forward model.
 - ``setpoints``: any arm, piecewise-constant set-points (a table of ``(time, pose)`` rows: each pose holds
   from its time until the next row's, the power-up pose ``home`` before the first), rates and accelerations
-  0. With a ``model`` (a D-H chain description, :func:`firmware.rnea.pack_model`; :mod:`hil.system` hands it
-  the arm file's own links when its ``[firmware]`` table says ``nominal_model = "arm"``) it has the hook
-  ``inverse_dynamics(data, q, qd, qdd, tau)``: the chip's recursive Newton-Euler on that model
-  (:mod:`firmware.rnea`), for computed-torque control. No feed-forward voltages.
+  0.
+
+The chip's model of the arm, on every task but ``prm2dof-circle`` (which carries the study's own): with the
+parameter ``model`` (a D-H chain description, :func:`firmware.rnea.pack_model`; :mod:`hil.system` hands it
+the arm file's own links when its ``[firmware]`` table says ``nominal_model = "arm"``) the task has the hook
+``inverse_dynamics(data, q, qd, qdd, tau)``: the chip's recursive Newton-Euler on that model
+(:mod:`firmware.rnea`), for computed-torque control. With ``drives`` too (per joint its motor and gear, or
+none for a torque-driven joint, :func:`firmware.rnea.pack_drives`) its feed-forward is model-based: the
+inverse dynamics on the desired motion (``r[4n:5n]``) and each drive's command for it (``r[3n:4n]``: the
+armature voltage of eq. 7, or the torque), as the study's task computes it for the 2-DOF arm, so PID's
+feed-forward and SMC run on any arm (:attr:`Task.has_model`). Both blocks go after the task's own data.
 
 After its last tick a task holds its end pose at rest. Every task starts at its :attr:`Task.home` pose: the
 board powers up there (counts 0), and the plant starts there at rest.
@@ -35,8 +42,10 @@ board powers up there (counts 0), and the plant starts there at rest.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import cache
 from types import MappingProxyType
 from typing import Any
 
@@ -46,7 +55,7 @@ from firmware import model as _model
 from firmware import rnea as _rnea
 from firmware import trajectory as _traj
 from firmware.f32math import atan2f, cosf, sinf, sqrtf
-from firmware.kernel import kernel
+from firmware.kernel import closure_kernel, kernel
 from firmware.spec import DT_S
 
 _F0 = np.float32(0.0)
@@ -99,6 +108,8 @@ class Task:
     n_ticks: int
     summary: str
     hooks: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    model_offset: int = -1
+    drives_offset: int = -1
     step_rad: float = 0.0
 
     def __post_init__(self) -> None:
@@ -295,23 +306,12 @@ def _setpoint_reference(p, k, r):
         r[2 * n + j] = _F0
 
 
-def setpoint_model_offset(n_joints: int, n_rows: int) -> int:
-    """Where the model block starts in a ``setpoints`` task's data."""
-    return SP_HOME + n_joints + n_rows * (n_joints + 1)
-
-
-@kernel
-def _setpoint_inverse_dynamics(p, q, qd, qdd, tau):
-    n = q.shape[0]
-    _rnea.inverse_dynamics_at(p, SP_HOME + n + np.int64(p[SP_ROWS]) * (n + 1), q, qd, qdd, tau)
-
-
 def _setpoints(params: dict[str, Any]) -> Task:
-    keys = {"home", "setpoints", "seconds", "model"}
+    keys = {"home", "setpoints", "seconds"}
     unknown = sorted(set(params) - keys)
-    if unknown or not {"home", "setpoints", "seconds"} <= set(params):
+    if unknown or not keys <= set(params):
         raise ValueError(f"task 'setpoints' takes home (rad, one per joint), setpoints (rows [t, q1 .. qn]), "
-                         f"seconds and optionally model: got {sorted(params)}")
+                         f"seconds, and optionally model and drives: got {sorted(params)}")
     home = [float(v) for v in params["home"]]
     n = len(home)
     if not (1 <= n <= 6 and all(np.isfinite(home))):
@@ -329,24 +329,69 @@ def _setpoints(params: dict[str, Any]) -> Task:
             raise ValueError(f"task 'setpoints': setpoints[{i}] time {row[0]} s is outside the allowed range "
                              f"({t_prev}, {seconds}) s (times increase from 0, within the task)")
         t_prev = row[0]
-    data = [seconds, float(len(rows)), *home, *(v for row in rows for v in row)]
-    hooks: dict[str, Any] = {}
-    what = "no model"
-    if "model" in params:
-        model = _rnea.pack_model(params["model"])
-        if int(model[_rnea.M_N]) != n:
-            raise ValueError(f"task 'setpoints': the model has {int(model[_rnea.M_N])} links; home has {n} "
-                             "joints")
-        data += [float(v) for v in model]
-        hooks["inverse_dynamics"] = _setpoint_inverse_dynamics
-        what = "the chip's RNEA of its D-H model"
-    arr = np.array(data, np.float32)
+    arr = np.array([seconds, float(len(rows)), *home, *(v for row in rows for v in row)], np.float32)
     arr.setflags(write=False)
     poses = np.array([home, *(row[1:] for row in rows)])
     return Task("setpoints", n, arr, _setpoint_reference, _zero_feedforward, False,
                 tuple(float(np.float32(h)) for h in home), n_ticks,
-                f"piecewise-constant set-points, {len(rows)} rows over {seconds:g} s, {what}", hooks,
+                f"piecewise-constant set-points, {len(rows)} rows over {seconds:g} s",
                 step_rad=float(np.abs(np.diff(poses, axis=0)).max()))
+
+
+# ------------------------------------------------------------------------------- the chip's model of the arm
+@cache
+def _model_kernels(o_model: int, o_drives: int) -> tuple[Any, Any]:
+    """The hook ``inverse_dynamics`` and the model-based feed-forward of a task whose model block starts at
+    ``o_model`` of its data and whose drive block at ``o_drives`` (-1: none, the feed-forward is None)."""
+    rnea_at, command = _rnea.inverse_dynamics_at, _rnea.drive_command
+
+    def inverse_dynamics(p, q, qd, qdd, tau):
+        rnea_at(p, o_model, q, qd, qdd, tau)
+
+    def model_feedforward(p, r):
+        n = r.shape[0] // 5
+        tau = np.empty(n, np.float32)
+        rnea_at(p, o_model, r[0:n], r[n:2 * n], r[2 * n:3 * n], tau)
+        for j in range(n):
+            r[4 * n + j] = tau[j]
+            r[3 * n + j] = command(p, o_drives, j, r[n + j], r[2 * n + j], tau[j])
+
+    ff = closure_kernel(model_feedforward) if o_drives >= 0 else None
+    return closure_kernel(inverse_dynamics), ff
+
+
+def with_model(task: Task, model: dict[str, Any], drives: list[Any] | None = None) -> Task:
+    """``task`` carrying the chip's model of the arm (and its drives): see the module docstring.
+
+    Raises
+    ------
+    ValueError
+        For a model or drive block of another joint count than the task's, or a bad description
+        (:func:`firmware.rnea.pack_model`, :func:`firmware.rnea.pack_drives`).
+    """
+    where = f"task {task.name!r}"
+    block = _rnea.pack_model(model)
+    if int(block[_rnea.M_N]) != task.n_joints:
+        raise ValueError(f"{where}: the model has {int(block[_rnea.M_N])} links; the task has "
+                         f"{task.n_joints} joints")
+    o_model = len(task.data)
+    parts = [np.asarray(task.data, np.float32), block]
+    o_drives = -1
+    if drives is not None:
+        dblock = _rnea.pack_drives(drives)
+        if len(dblock) != _rnea.N_DRIVE * task.n_joints:
+            raise ValueError(f"{where}: drives for {len(dblock) // _rnea.N_DRIVE} joints; the task has "
+                             f"{task.n_joints}")
+        o_drives = o_model + len(block)
+        parts.append(dblock)
+    data = np.concatenate(parts).astype(np.float32)
+    data.setflags(write=False)
+    hook, ff = _model_kernels(o_model, o_drives)
+    what = "the chip's RNEA of its D-H model" + (" with its drives' feed-forward" if ff is not None else "")
+    return dataclasses.replace(task, data=data, feedforward=ff or task.feedforward, has_model=ff is not None,
+                               summary=f"{task.summary}; {what}",
+                               hooks={**task.hooks, "inverse_dynamics": hook}, model_offset=o_model,
+                               drives_offset=o_drives)
 
 
 def _n_ticks(task: str, seconds: float) -> int:
@@ -389,7 +434,8 @@ def make_task(name: str, params: dict[str, Any] | None = None) -> Task:
         A :data:`TASKS` key.
     params : dict, optional
         The task's parameters (none for ``prm2dof-circle``; :data:`HELIX_KEYS` for ``dh3-helix``; ``home``,
-        ``goal``, ``seconds`` for ``joint-quintic``).
+        ``goal``, ``seconds`` for ``joint-quintic``; ``home``, ``setpoints``, ``seconds`` for ``setpoints``),
+        and on all but ``prm2dof-circle`` optionally ``model`` and ``drives`` (:func:`with_model`).
 
     Raises
     ------
@@ -398,7 +444,16 @@ def make_task(name: str, params: dict[str, Any] | None = None) -> Task:
     """
     if name not in TASKS:
         raise ValueError(f"task = {name!r} is not one of {sorted(TASKS)}")
-    return TASKS[name](dict(params or {}))
+    params = dict(params or {})
+    if name == "prm2dof-circle":
+        return TASKS[name](params)
+    model, drives = params.pop("model", None), params.pop("drives", None)
+    task = TASKS[name](params)
+    if model is None:
+        if drives is not None:
+            raise ValueError(f"task {name!r}: drives need a model (the feed-forward is its inverse dynamics)")
+        return task
+    return with_model(task, model, drives)
 
 
 #: The study's task on the 2-DOF arm (the default of every command).

@@ -16,9 +16,11 @@ The study's 2-DOF arm (``arms/prm2dof.toml``, and the default of every command) 
 (:mod:`plant.robot`, which models its gear backlash) on the built-in board and task; any other arm runs the
 N-joint plant step (:mod:`plant.chain`) and powers up at its task's home pose.
 
-``nominal_model = "arm"`` in ``[firmware]`` gives the task (one that takes a ``model``, e.g. ``setpoints``)
-the arm file's own links, payload and gravity as the chip's nominal model (:func:`nominal_model`): the
-perfect-model assumption of computed-torque control. The firmware never reads the arm file itself.
+``nominal_model = "arm"`` in ``[firmware]`` gives the task the arm file's own links, payload and gravity as
+the chip's nominal model (:func:`nominal_model`) and its joints' motors and gears as the drives
+(:func:`nominal_drives`; :func:`firmware.tasks.with_model`): the perfect-model assumption of
+computed-torque control, and the model-based feed-forward of PID and SMC on any arm. The firmware never
+reads the arm file itself.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from hardware.board import Board, JointIO, default_board
 from plant.armfile import ArmModel, load_arm
 from plant.robot import PlantParams
 
-__all__ = ["System", "board_of", "default_system", "load_system", "nominal_model"]
+__all__ = ["System", "board_of", "default_system", "load_system", "nominal_drives", "nominal_model"]
 
 _FIRMWARE_KEYS = {"task", "task_params", "gains", "nominal_model"}
 #: ``[firmware] nominal_model``: where the chip's model of the arm comes from, handed to the task as its
@@ -141,9 +143,12 @@ def _load(path: str, mtime_ns: int) -> System:
         if raw["nominal_model"] not in NOMINAL_MODELS:
             raise ValueError(f"{path}: [firmware] nominal_model = {raw['nominal_model']!r} is not one of "
                              f"{list(NOMINAL_MODELS)}")
-        if "model" in params:
-            raise ValueError(f"{path}: [firmware] gives both nominal_model and task_params.model: keep one")
+        given = sorted({"model", "drives"} & set(params))
+        if given:
+            raise ValueError(f"{path}: [firmware] gives both nominal_model and task_params.{given[0]}: keep "
+                             "one")
         params["model"] = nominal_model(arm)
+        params["drives"] = nominal_drives(arm)
     try:
         task = make_task(raw["task"], params)
     except ValueError as exc:
@@ -175,6 +180,18 @@ def nominal_model(arm: ArmModel) -> dict[str, Any]:
                           "com": [lk.com[0] - lk.length, lk.com[1], 0.0],
                           "inertia": np.diag([0.0, 0.0, lk.inertia]).tolist()})
     return {"gravity": list(arm.gravity), "links": links, "payload": arm.payload}
+
+
+def nominal_drives(arm: ArmModel) -> list[dict[str, float] | None]:
+    """The drives of ``arm`` that :func:`firmware.rnea.pack_drives` takes: per joint its motor's constants,
+    gear ratio and mesh efficiency, or None for a torque-driven joint."""
+    out: list[dict[str, float] | None] = []
+    for joint in arm.joints:
+        m = joint.motor
+        out.append(None if m is None else {
+            "R_a": m.R_a, "L_a": m.L_a, "K_m": m.K_m, "K_b": m.K_b, "J_m": m.J_m, "B_m": m.B_m,
+            "ratio": joint.gear.ratio, "efficiency": joint.gear.efficiency})
+    return out
 
 
 def _study_board(path: str, arm: ArmModel, raw: dict[str, Any]) -> System:

@@ -252,8 +252,7 @@ def test_plant_file_default_arm_is_the_built_in_plant_bit_for_bit(capsys) -> Non
 
 
 @pytest.mark.parametrize(("plant", "message"), [
-    ("dh3dof.toml", "needs the task's feed-forward model; task 'dh3-helix' has none (set feedforward = "
-                    "false)"),
+    ("planar3r.toml", "needs the task's feed-forward model; task '"),
     ("nothere.toml", "nothere.toml: no such file"),
 ])
 def test_a_plant_file_the_loop_cannot_run_is_one_line_exit_2(capsys, plant, message) -> None:

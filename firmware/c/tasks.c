@@ -264,8 +264,31 @@ void rnea_inverse_dynamics(const float *m, int32_t n, const float *q, const floa
     }
 }
 
-void task_setpoint_inverse_dynamics(const float *p, int32_t n, const float *q, const float *qd,
-                                    const float *qdd, float *tau)
+/* ---- the model-based feed-forward (firmware/tasks.py with_model, firmware/rnea.py drive_command) ------- */
+static float drive_command(const float *d, int32_t j, float qd, float qdd, float tau)
 {
-    rnea_inverse_dynamics(p + TASK_SP_HOME + n + (int64_t)p[TASK_SP_ROWS] * (n + 1), n, q, qd, qdd, tau);
+    const float *b = d + RNEA_N_DRIVE * j;
+    if (b[RNEA_D_KIND] == (float)RNEA_DRIVE_TORQUE)
+        return tau;
+    const float ra = b[RNEA_D_RA];
+    const float km = b[RNEA_D_KM];
+    const float jm = b[RNEA_D_JM];
+    const float bm = b[RNEA_D_BM];
+    const float n = b[RNEA_D_N];
+    const float eta = b[RNEA_D_ETA];
+    const float thd = n * qd;
+    const float thdd = n * qdd;
+    const float tau_m = tau * qd >= 0.0f ? tau / (eta * n) : eta * tau / n;
+    return (ra * jm / km) * thdd + (ra * bm / km) * thd + (ra / km) * tau_m + b[RNEA_D_KB] * thd
+           + (b[RNEA_D_LA] * bm / km) * thdd;
+}
+
+void task_model_feedforward(const float *m, const float *d, int32_t n, float *r)
+{
+    float tau[RNEA_MAX_JOINTS];
+    rnea_inverse_dynamics(m, n, r, r + n, r + 2 * n, tau);
+    for (int32_t j = 0; j < n; ++j) {
+        r[4 * n + j] = tau[j];
+        r[3 * n + j] = drive_command(d, j, r[n + j], r[2 * n + j], tau[j]);
+    }
 }

@@ -40,9 +40,6 @@ void task_zero_feedforward(const float *p, int32_t n, float *r);
 #define TASK_SP_ROWS 1
 #define TASK_SP_HOME 2
 void task_setpoint_reference(const float *p, int64_t k, int32_t n, float *r);
-/* The task's hook inverse_dynamics: rnea_inverse_dynamics on the model block after the rows. */
-void task_setpoint_inverse_dynamics(const float *p, int32_t n, const float *q, const float *qd,
-                                    const float *qdd, float *tau);
 
 /* The chip's recursive Newton-Euler (firmware/rnea.py): tau = M(q) qdd + C(q, qd) qd + G(q) [N m] of the
  * model block m (n, gravity[3], per joint RNEA_N_LINK values RNEA_L_*), n <= RNEA_MAX_JOINTS. */
@@ -70,5 +67,24 @@ void task_setpoint_inverse_dynamics(const float *p, int32_t n, const float *q, c
 #define RNEA_N_LINK 15
 void rnea_inverse_dynamics(const float *m, int32_t n, const float *q, const float *qd, const float *qdd,
                            float *tau);
+
+/* The model-based feed-forward of a task with a model and drives (firmware/tasks.py with_model): r[4n:5n]
+ * = rnea_inverse_dynamics on the desired motion r[0:3n], r[3n:4n] = each drive's command for it (the
+ * armature voltage of eq. 7 through the gear's mesh loss, or the torque of a torque-driven joint). d is the
+ * drive block: per joint RNEA_N_DRIVE values RNEA_D_* (firmware/rnea.py DRIVE_KEYS). The board header
+ * binds it to the task's data: BOARD_TASK_FEEDFORWARD(p, n, r). */
+#define RNEA_D_KIND 0
+#define RNEA_D_RA 1
+#define RNEA_D_LA 2
+#define RNEA_D_KM 3
+#define RNEA_D_KB 4
+#define RNEA_D_JM 5
+#define RNEA_D_BM 6
+#define RNEA_D_N 7
+#define RNEA_D_ETA 8
+#define RNEA_N_DRIVE 9
+#define RNEA_DRIVE_TORQUE 0
+#define RNEA_DRIVE_MOTOR 1
+void task_model_feedforward(const float *m, const float *d, int32_t n, float *r);
 
 #endif

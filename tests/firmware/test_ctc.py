@@ -119,9 +119,14 @@ def test_closed_loop_follows_the_linear_error_dynamics(arith_name) -> None:
 
 def test_refusals() -> None:
     dh3 = load_system(ROOT / "arms" / "dh3dof.toml")
-    with pytest.raises(ValueError, match=r"controller 'ctc' needs the task hooks \['inverse_dynamics'\]; "
-                                         r"task 'dh3-helix' has \[\]"):
+    with pytest.raises(ValueError, match=r"controller 'ctc' commands joint torques; board 'dh3dof' drives "
+                                         r"joints \[1, 2, 3\] by motor voltage"):
         dh3.firmware("ctc", "fixed")
+    planar = load_system(ROOT / "arms" / "planar3r.toml")  # torque-driven, its task carries no model
+    with pytest.raises(ValueError, match=r"controller 'ctc' needs the task hooks \['inverse_dynamics'\]; "
+                                         r"task 'joint-quintic' has \[\]"):
+        make_firmware("ctc", "fixed", task=planar.task, board=planar.board,
+                      gains={"kp": [10.0] * 3, "kd": [5.0] * 3})
     with pytest.raises(ValueError, match="needs a task with the hook 'inverse_dynamics'"):
         ctc.make_ctc_step(arith.F32)
     with pytest.raises(ValueError, match="gain kp1 = 101.0 is outside the allowed range"):

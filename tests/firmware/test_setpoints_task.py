@@ -37,7 +37,7 @@ def _with_model(arm_name: str, payload: float | None = None) -> tuple:
 def test_the_ctc_arm_runs_the_reference_sequence() -> None:
     task = CTC.task
     assert task.name == "setpoints" and task.n_ticks == 22000 and task.home == (0.0, 0.0, 0.0)
-    assert set(task.hooks) == {"inverse_dynamics"} and not task.has_model
+    assert set(task.hooks) == {"inverse_dynamics"} and task.has_model  # drives: torque-driven, ff = tau
     r = np.zeros(15, np.float32)
     f = np.float32
     expect = {0: (0.0, DEG60, DEG60), 4999: (0.0, DEG60, DEG60), 5000: (np.pi, DEG60, DEG60),
@@ -48,7 +48,10 @@ def test_the_ctc_arm_runs_the_reference_sequence() -> None:
         task.reference(task.data, k, r)
         task.feedforward(task.data, r)
         assert r[:3].tobytes() == np.array([f(p) for p in pose], np.float32).tobytes(), k
-        assert not np.any(r[3:]), k
+        assert not np.any(r[3:9]), k
+        g = np.zeros(3, np.float32)  # at rest on the set-point: the load torque is the gravity torque
+        task.hook("inverse_dynamics")(task.data, r[:3].copy(), r[3:6].copy(), r[6:9].copy(), g)
+        assert r[12:15].tobytes() == g.tobytes() and r[9:12].tobytes() == g.tobytes(), k
 
 
 def test_home_holds_before_the_first_row() -> None:
@@ -75,7 +78,9 @@ def test_home_holds_before_the_first_row() -> None:
         {"a": 0.1, "d": 0.0, "alpha": 0.0, "theta_offset": 0.0, "mass": -1.0, "com": [0, 0, 0],
          "inertia": np.eye(3).tolist()}]}}, r"model.links\[1\].mass = -1.0 is outside the allowed range"),
     ({"home": [0.0, 0.0], "setpoints": [[0.0, 1.0, 1.0]], "seconds": 1.0,
-      "model": nominal_model(load_arm(ROOT / "arms" / "ctc3dof.toml"))}, "the model has 3 links; home has 2"),
+      "model": nominal_model(load_arm(ROOT / "arms" / "ctc3dof.toml"))},
+     "the model has 3 links; the task has 2"),
+    ({"home": [0.0], "setpoints": [[0.0, 1.0]], "seconds": 1.0, "drives": [None]}, "drives need a model"),
 ])
 def test_bad_parameters_are_refused(params, match) -> None:
     with pytest.raises(ValueError, match=match):
@@ -122,7 +127,11 @@ def test_payload_folding_is_exact() -> None:
 def test_board_header_names_the_hook() -> None:
     fw_io = peripherals.board_io(CTC.board)
     text = peripherals.board_header(fw_io, CTC.task)
-    assert "#define BOARD_TASK_HOOK_INVERSE_DYNAMICS task_setpoint_inverse_dynamics" in text
+    o, od = CTC.task.model_offset, CTC.task.drives_offset
+    assert ("#define BOARD_TASK_HOOK_INVERSE_DYNAMICS(p, n, q, qd, qdd, tau) rnea_inverse_dynamics("
+            f"(p) + {o}, (n), (q), (qd), (qdd), (tau))") in text
+    assert (f"#define BOARD_TASK_FEEDFORWARD(p, n, r) task_model_feedforward((p) + {o}, (p) + {od}, (n), (r))"
+            in text)
     plain = make_task("setpoints", {"home": [0.0] * 3, "setpoints": [[0.0, 1.0, 1.0, 1.0]], "seconds": 1.0})
     assert "BOARD_TASK_HOOK" not in peripherals.board_header(fw_io, plain)
 
@@ -149,7 +158,7 @@ def test_inverse_dynamics_hook_bit_exact_in_c(clib, q, qd, qdd) -> None:
     args = [np.array(v, np.float32) for v in (q, qd, qdd)]
     t_py, t_c = np.zeros(3, np.float32), np.full(3, np.nan, np.float32)
     task.hook("inverse_dynamics")(task.data, *args, t_py)
-    clib.task_setpoint_inverse_dynamics(ptr(data), 3, *(ptr(a) for a in args), ptr(t_c))
+    clib.rnea_inverse_dynamics(ptr(data[task.model_offset:]), 3, *(ptr(a) for a in args), ptr(t_c))
     assert t_py.tobytes() == t_c.tobytes()
 
 
@@ -163,5 +172,5 @@ def test_rnea_bit_exact_in_c_on_other_arms(clib, arm) -> None:
     for _ in range(200):
         args = [rng.uniform(-3.0, 3.0, 3).astype(np.float32) for _ in range(3)]
         hook(task.data, *args, t_py)
-        clib.task_setpoint_inverse_dynamics(ptr(data), 3, *(ptr(a) for a in args), ptr(t_c))
+        clib.rnea_inverse_dynamics(ptr(data[task.model_offset:]), 3, *(ptr(a) for a in args), ptr(t_c))
         assert t_py.tobytes() == t_c.tobytes()

@@ -48,7 +48,10 @@ def test_helix_reference_is_on_the_path_with_consistent_rates(dh3) -> None:
     assert np.max(np.abs(qd_fd - r[1:n - 1, 3:6])) < 2e-3
     qdd_fd = (r[2:n, 3:6].astype(np.float64) - r[:n - 2, 3:6]) / 2e-3
     assert np.max(np.abs(qdd_fd - r[1:n - 1, 6:9])) < 2e-3
-    assert not r[:, 9:].any()  # no feed-forward model on this task
+    tau = np.zeros(3, np.float32)  # the arm file's model on the chip: the load torque of the desired motion
+    for k in (0, 1234, n - 1):
+        dh3.task.hook("inverse_dynamics")(data, r[k, 0:3].copy(), r[k, 3:6].copy(), r[k, 6:9].copy(), tau)
+        assert r[k, 12:15].tobytes() == tau.tobytes() and np.all(np.abs(r[k, 9:12]) < 47.3)
     assert not r[n:, 3:9].any() and np.array_equal(r[n], r[n + 4])  # holds the end point at rest
 
 
@@ -114,13 +117,15 @@ def test_joint_quintic_runs_rest_to_rest_from_home_to_goal() -> None:
 
 
 def test_firmware_refuses_what_the_task_or_board_cannot_serve(dh3) -> None:
-    with pytest.raises(ValueError, match=r"needs the task's feed-forward model; task 'dh3-helix' has none "
-                                         r"\(set feedforward = false\)"):
-        dh3.firmware("pid", "fixed")
+    plain = make_task("joint-quintic", {"home": [0.0] * 3, "goal": [0.1] * 3, "seconds": 1.0})  # no model
+    with pytest.raises(ValueError, match=r"needs the task's feed-forward model; task 'joint-quintic' has "
+                                         r"none \(set feedforward = false\)"):
+        make_firmware("pid", "fixed", task=plain, board=dataclasses.replace(dh3.board, home=plain.home),
+                      gains=dh3.gains["pid"])
     with pytest.raises(ValueError, match="needs starting gains for"):
         dh3.firmware("smc", "fixed")
     smc = make_firmware("smc", "fixed").spec
-    with pytest.raises(ValueError, match=r"controller .smc. with options .* needs the task.s feed-forward"):
+    with pytest.raises(ValueError, match="written for a 24 V bridge"):
         make_firmware("smc", "fixed", task=dh3.task, board=dh3.board,
                       gains={g.name: [g.default[0]] * 3 for g in smc.gains})
     with pytest.raises(ValueError, match="written for a 24 V bridge"):
