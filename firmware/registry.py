@@ -251,10 +251,11 @@ def make_firmware(controller: str, arith: str, *, task: Task | None = None, boar
         raise ValueError(f"controller {controller!r} needs the task hooks {missing}; task {task.name!r} has "
                          f"{sorted(task.hooks)}")
     make_step = _step_factory(spec, io, task)
+    drives = None if task.drives_offset < 0 else np.asarray(task.data[task.drives_offset:])
     key = (controller, arith, tuple(resolved.items()), spec.default_gains.tobytes(), task.name,
            task.data.tobytes(), io.board)
     if key not in _CACHE:
-        spec.encode_gains(spec.default_gains, A, **resolved)  # the encoder's own checks, before any build
+        spec.encode_gains(spec.default_gains, A, drives=drives, **resolved)  # its checks, before any build
         isr_key = (controller, arith, task.name, task.data.tobytes(), io.board)
         if isr_key not in _ISRS:
             _ISRS[isr_key] = _isr.make_isr(make_step, A, spec.n_state, task, io)
@@ -262,7 +263,8 @@ def make_firmware(controller: str, arith: str, *, task: Task | None = None, boar
             controller=controller, arith=arith, spec=spec, isr=_ISRS[isr_key],
             dtype=A.dtype, gain_names=spec.gain_names, default_gains=spec.default_gains.copy(),
             gain_bounds=(spec.gain_lo.copy(), spec.gain_hi.copy()), tbprd=peripherals.TBPRD,
-            n_ctrl=spec.n_state, _encode=partial(spec.encode_gains, A=A, **resolved), options=resolved,
+            n_ctrl=spec.n_state, _encode=partial(spec.encode_gains, A=A, drives=drives, **resolved),
+            options=resolved,
             encoded_layout=spec.encoded_layout, task=task, io=io,
         )
     return _CACHE[key]

@@ -166,6 +166,24 @@ def pack_drives(drives: Sequence[Mapping[str, Any] | None]) -> np.ndarray:
     return data
 
 
+def drive_coefficients(drives: np.ndarray, joint: int) -> tuple[float, float, float]:
+    """``(c_acc, c_vel, c_tau)`` of joint ``joint``'s motor (float64 from the float32 block): the voltage per
+    joint acceleration ``n J_m R_a / K_m`` [V s^2/rad], per joint rate ``n (K_b + R_a B_m / K_m)`` [V s/rad]
+    and per joint load torque ``R_a / (eta n K_m)`` [V/(N m)] (the motor driving the link) of eq. 7 without
+    the inductance terms, as the sliding-mode controller's equivalent control takes them.
+
+    Raises
+    ------
+    ValueError
+        For a torque-driven joint (it has no motor).
+    """
+    b = np.asarray(drives[N_DRIVE * joint:N_DRIVE * (joint + 1)], dtype=np.float64)
+    if b[D_KIND] != DRIVE_MOTOR:
+        raise ValueError(f"joint {joint + 1} is torque-driven: it has no motor model")
+    n, jm, ra, km, kb, bm = b[D_N], b[D_JM], b[D_RA], b[D_KM], b[D_KB], b[D_BM]
+    return n * jm * ra / km, n * (kb + ra * bm / km), ra / (b[D_ETA] * n * km)
+
+
 def _with_point_mass(m: float, c: np.ndarray, inertia: np.ndarray,
                      mp: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Link plus a point mass ``mp`` at its frame origin: mass, COM and inertia about the new COM (exact
@@ -190,6 +208,19 @@ def _vector(v: Sequence[Any], n: int, name: str) -> list[float]:
     if isinstance(v, str | bytes) or not hasattr(v, "__len__") or len(v) != n:
         raise ValueError(f"{name} = {v!r} must be {n} finite numbers")
     return [_scalar(x, f"{name}[{i}]") for i, x in enumerate(v)]
+
+
+def _study_drives() -> np.ndarray:
+    from firmware.model import NOMINAL
+
+    return pack_drives([{"R_a": NOMINAL[f"Ra{j}"], "L_a": NOMINAL[f"La{j}"], "K_m": NOMINAL[f"Km{j}"],
+                         "K_b": NOMINAL[f"Kb{j}"], "J_m": NOMINAL[f"Jm{j}"], "B_m": NOMINAL[f"Bm{j}"],
+                         "ratio": NOMINAL[f"n{j}"], "efficiency": 1.0} for j in (1, 2)])
+
+
+#: The study's two motors and gears as a drive block: the chip's nominal model (firmware.model, which has
+#: no gear loss: efficiency 1).
+STUDY_DRIVES = _study_drives()
 
 
 @kernel

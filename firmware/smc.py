@@ -45,8 +45,13 @@ makes ``u_c`` continuous: inside ``|sigma| < phi`` it is a linear feedback of ga
 changes by at most ``k / phi`` times the change of sigma between periods (the chattering bound the tests
 check). ``sign(0) = 0``.
 
-The constants ``c_*`` come from the firmware's nominal model (:data:`firmware.model.MODEL`), computed on the
-host by :func:`encode_gains` together with ``c_acc S1 - c_vel`` and ``1 / phi`` (the chip does no division).
+The constants ``c_*`` come from the motors and gears of the firmware's task (its drive block,
+:func:`firmware.rnea.drive_coefficients`: the study's nominal model :data:`firmware.model.MODEL` on the
+study's task; ``c_tau`` divides by the gear's efficiency, 1 there), computed on the host by
+:func:`encode_gains` together with ``c_acc S1 - c_vel`` and ``1 / phi`` (the chip does no division). On
+another board the output limit is its bridge supply (the factory's ``v_limit``) and the load torque and
+rates come from its task's model (:func:`firmware.tasks.with_model`); a torque-driven joint has no motor for
+the law and is refused.
 
 Formats: ``S1`` Q16 (1/s), ``k`` Q20 (V), ``1/phi`` Q16 (s/rad, 0 = sign law), ``c_*`` and
 ``c_acc S1 - c_vel`` Q24, filter ``a`` Q24, ``b`` Q16 (1/s); sigma, z2 Q20 rad/s; the normalised switching
@@ -63,11 +68,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware import model as M
 from firmware import qformats as Q
 from firmware.arith import Arith
 from firmware.ctrlparts import FC_HZ, FILTER_ENCODED, FILTER_STATE, make_error_filter, pid_like_tf
 from firmware.isr import RQ_Q, RQ_QD, RQ_QDD, RQ_TAU
+from firmware.rnea import N_DRIVE, STUDY_DRIVES, drive_coefficients
 from firmware.spec import ControllerSpec, Encoded, Gain, Option, StateVar
 
 DEFAULT_PHI = 0.0  # rad/s: the sign law of eq. 26
@@ -80,19 +85,16 @@ PHI = Option("phi", DEFAULT_PHI, "boundary-layer width on sigma [rad/s], 0 = sig
 Q_R = 20  # normalised switching function sat(sigma / phi) in [-1, 1]
 
 
-def model_coefficients(model: np.ndarray = M.MODEL) -> np.ndarray:
-    """``[[c_acc, c_vel, c_tau]] per joint`` (float64, from the float32 firmware model; see the docstring)."""
-    p = np.asarray(model, dtype=np.float64)
-    out = np.zeros((2, 3))
-    for j in range(2):
-        n, jm, ra = p[M.P_N1 + j], p[M.P_JM1 + j], p[M.P_RA1 + j]
-        km, kb, bm = p[M.P_KM1 + j], p[M.P_KB1 + j], p[M.P_BM1 + j]
-        out[j] = (n * jm * ra / km, n * (kb + ra * bm / km), ra / (n * km))
-    return out
+def model_coefficients(drives: np.ndarray = STUDY_DRIVES) -> np.ndarray:
+    """``[[c_acc, c_vel, c_tau]] per joint`` (float64, from a float32 drive block; see the docstring)."""
+    return np.array([drive_coefficients(drives, j) for j in range(len(drives) // N_DRIVE)])
 
 
 def _coef(c, i: int) -> float:
-    return model_coefficients(c.model)[c.joint, i]
+    try:
+        return drive_coefficients(c.drives, c.joint)[i]
+    except ValueError as exc:
+        raise ValueError(f"controller 'smc': {exc}; the law needs a motor on every joint") from None
 
 
 GAINS = (
@@ -129,12 +131,13 @@ SH_C = Q.Q_COEF + Q.Q_RATE - Q.Q_VOLT  # c (Q24) * rate/accel (Q20) -> V
 SH_T = Q.Q_COEF + Q.Q_TORQUE - Q.Q_VOLT  # c_tau (Q24) * tau (Q20) -> V
 
 
-def make_smc_step(A: Arith):
-    """SMC step in arithmetic ``A`` (step signature of :mod:`firmware.isr`)."""
+def make_smc_step(A: Arith, v_limit: float = Q.V_LIMIT):
+    """SMC step in arithmetic ``A`` (step signature of :mod:`firmware.isr`), its output limited to
+    +-``v_limit`` (the board's bridge supply, V)."""
     load, store = A.load, A.store
     adds, subs, rsmpy, sat, neg = A.adds, A.subs, A.rsmpy, A.sat, A.neg
-    vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
-    vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
+    vmax = A.const(v_limit, Q.Q_VOLT)
+    vmin = A.const(-v_limit, Q.Q_VOLT)
     rmax = A.const(1.0, Q_R)
     rmin = A.const(-1.0, Q_R)
     zero = A.const(0.0, 0)

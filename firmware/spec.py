@@ -37,6 +37,7 @@ import numpy as np
 
 from firmware.arith import Arith
 from firmware.model import MODEL
+from firmware.rnea import STUDY_DRIVES
 
 #: The control period (s): the ISR runs every 1 ms; encoded constants are derived for it.
 DT_S = 1e-3
@@ -204,6 +205,10 @@ class EncodeContext:
         Control period (s).
     model : np.ndarray
         The firmware's nominal model data (:data:`firmware.model.MODEL` layout).
+    drives : np.ndarray
+        The drive block of the task the firmware runs (:func:`firmware.rnea.pack_drives`: per joint its
+        motor and gear, or torque-driven); the study's motors and gears (:data:`firmware.rnea.STUDY_DRIVES`)
+        on the study's task.
     """
 
     gains: Mapping[str, float]
@@ -211,6 +216,7 @@ class EncodeContext:
     joint: int
     dt: float
     model: np.ndarray
+    drives: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -491,7 +497,7 @@ class ControllerSpec:
         return check_options(options, self.options, self.name)
 
     def encode_gains(self, values_si: np.ndarray, A: Arith, model: np.ndarray = MODEL,
-                     **options: Any) -> np.ndarray:
+                     drives: np.ndarray | None = None, **options: Any) -> np.ndarray:
         """Encoded gain array of ``A.dtype`` from SI gains (order :attr:`gain_names`).
 
         Parameters
@@ -502,6 +508,8 @@ class ControllerSpec:
             Target arithmetic.
         model : np.ndarray[float32]
             Firmware model data the model-based constants come from.
+        drives : np.ndarray[float32], optional
+            The drive block of the firmware's task (:attr:`EncodeContext.drives`); default the study's.
         **options
             The controller's options (:attr:`options`); missing ones take their defaults.
 
@@ -515,7 +523,8 @@ class ControllerSpec:
         resolved = self.resolve_options(options)
         si = []
         for j in range(self.n_joints):
-            ctx = EncodeContext(self.joint_gains(v, j), resolved, j, self.dt, model)
+            ctx = EncodeContext(self.joint_gains(v, j), resolved, j, self.dt, model,
+                                STUDY_DRIVES if drives is None else drives)
             si += [e.derive(ctx) for e in self.encoded]
         nj = len(self.gains) * self.n_joints
         si += list(v[nj:])

@@ -8,10 +8,13 @@
 #define SH_C (Q_COEF + Q_RATE - Q_VOLT)
 #define SH_T (Q_COEF + Q_TORQUE - Q_VOLT)
 
+/* The output limit: the board's bridge supply (make_smc_step's v_limit). A board whose joints' full scales
+ * differ has none: the SMC is left out of its build, as the PID (pid_impl.h). */
+#ifdef BOARD_CTRL_V_LIMIT
 void A_SFX(smc_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO *qm, A_STO *out)
 {
-    const A_REG vmax = A_CONST(V_LIMIT, Q_VOLT);
-    const A_REG vmin = A_CONST(-V_LIMIT, Q_VOLT);
+    const A_REG vmax = A_CONST(BOARD_CTRL_V_LIMIT, Q_VOLT);
+    const A_REG vmin = A_CONST(-BOARD_CTRL_V_LIMIT, Q_VOLT);
     const A_REG rmax = A_CONST(1.0, SMC_Q_R);
     const A_REG rmin = A_CONST(-1.0, SMC_Q_R);
     const A_REG zero = A_CONST(0.0, 0);
@@ -51,6 +54,7 @@ void A_SFX(smc_run)(A_STO *cs, const A_STO *gains, const A_STO *ref, const A_STO
 void A_SFX(smc_reset)(A_SFX(SMC_STRUCT) *p) { A_SFX(ctrl_zero)(p->x, SMC_N_STATE); }
 
 void A_SFX(smc_init)(A_SFX(SMC_STRUCT) *p) { A_SFX(smc_reset)(p); }
+#endif /* BOARD_CTRL_V_LIMIT */
 
 #undef SH_S
 #undef SH_PHI

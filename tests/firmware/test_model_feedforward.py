@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware import make_firmware, rnea
+from firmware import make_firmware, rnea, smc
 from firmware.cbuild import ptr
 from firmware.tasks import make_task
 from hil.loop import simulate
@@ -82,6 +82,39 @@ def test_pid_feedforward_tracks_the_helix_better_and_its_c_isr_is_the_same_bits(
     qposcnt, rx = isr_traces.count_trace(on, seed=5, n_ticks=3000, outage_at=1000, range_at=2000)
     isr_traces.assert_same_runs(isr_traces.python_trace(on, gains, qposcnt, rx),
                                 isr_traces.c_trace(lib, on, "pid", gains, qposcnt, rx))
+
+
+SMC_GAINS = {"s": [20.0] * 3, "k": [4.0] * 3}
+
+
+@pytest.mark.parametrize("arith", ["fixed", "float"])
+def test_smc_runs_on_the_dh_arm_with_its_motors_and_its_c_isr_is_the_same_bits(clib_for, isr_traces, arith):
+    fw = make_firmware("smc", arith, task=DH3.task, board=DH3.board, gains=SMC_GAINS, phi=0.5)
+    assert fw.io.v_limit == (47.3,) * 3
+    # the equivalent control's constants are this arm's motors through its 119:1 gears (c_tau: eta 0.8)
+    si = make_firmware("smc", "float", task=DH3.task, board=DH3.board, gains=SMC_GAINS).encode_gains(
+        fw.default_gains)
+    got = [float(si[j * smc.NGJ + g]) for j in range(3) for g in (smc.G_CACC, smc.G_CVEL, smc.G_CTAU)]
+    want = [119.0 * 0.0043 * 1.88 / 1.73, 119.0 * 1.06, 1.88 / (0.8 * 119.0 * 1.73)] * 3
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    tr = simulate(fw, plant_params=DH3.arm, seconds=8.0)
+    assert tr.stop_reason == "completed" and np.abs(tr.volts).max() <= 47.3
+    assert np.sqrt(np.mean((tr.q_des - tr.q_true) ** 2)) < 1e-3  # rad: on the helix
+    lib = clib_for(fw)
+    gains = fw.encode_gains(fw.default_gains)
+    qposcnt, rx = isr_traces.count_trace(fw, seed=6, n_ticks=3000, outage_at=1000, range_at=2000)
+    isr_traces.assert_same_runs(isr_traces.python_trace(fw, gains, qposcnt, rx),
+                                isr_traces.c_trace(lib, fw, "smc", gains, qposcnt, rx))
+
+
+def test_smc_is_refused_on_a_torque_driven_joint() -> None:
+    planar = load_arm(ROOT / "arms" / "planar3r.toml")
+    sys3 = load_system(ROOT / "arms" / "planar3r.toml")
+    task = make_task("joint-quintic", {"home": list(sys3.task.home), "goal": list(sys3.task.home),
+                                       "seconds": 1.0, "model": nominal_model(planar),
+                                       "drives": nominal_drives(planar)})
+    with pytest.raises(ValueError, match="joint 1 is torque-driven: it has no motor model; the law needs"):
+        make_firmware("smc", "fixed", task=task, board=sys3.board, gains=SMC_GAINS)
 
 
 def test_the_drive_block_is_checked() -> None:

@@ -125,8 +125,8 @@ def test_firmware_refuses_what_the_task_or_board_cannot_serve(dh3) -> None:
     with pytest.raises(ValueError, match="needs starting gains for"):
         dh3.firmware("smc", "fixed")
     smc = make_firmware("smc", "fixed").spec
-    with pytest.raises(ValueError, match="written for a 24 V bridge"):
-        make_firmware("smc", "fixed", task=dh3.task, board=dh3.board,
+    with pytest.raises(ValueError, match=r"controller .smc. with options .* needs the task.s feed-forward"):
+        make_firmware("smc", "fixed", task=plain, board=dataclasses.replace(dh3.board, home=plain.home),
                       gains={g.name: [g.default[0]] * 3 for g in smc.gains})
     with pytest.raises(ValueError, match="written for a 24 V bridge"):
         make_firmware("flic", "fixed", task=dh3.task, board=dh3.board, feedforward=False,
