@@ -228,4 +228,5 @@ def assert_header_runs_bit_exact(tmp_path: Path, fw, gains: np.ndarray, header: 
     # and the closed loop's own record of the commanded voltages is the same run
     v = fw.layout.dbg.index("v1")
     assert np.array_equal(py_dbg[:, v:v + n_joints].astype(np.float64), trace.volts)
-    assert np.any(py_pwm[:, 0] > 0)
+    # the run drives the arm (a set-point task may leave joint 1 at rest for its first seconds)
+    assert np.any(py_pwm[:, 0:2 * n_joints:2] > 0)
