@@ -145,9 +145,22 @@ def make_ctc_step(A: Arith, task=None):
     return step
 
 
+LAW = """
+Per joint j, every 1 ms period (reference/peer-3dof-ctc-nn-gwo.md section 3, gravity compensated):
+`e = q_d - q_m`; the rate from the encoder angles, `qd_m = a qd_m + b (q_m[k] - q_m[k-1])` (backward
+difference through the first-order low pass of corner `fc_hz`, as PID's derivative filter; 0 on the first
+call after a reset); `e_dot = qd_d - qd_m`; `v = qdd_d + kd e_dot + kp e`; then for all joints at once
+`tau = inverse_dynamics(q_m, qd_m, v) = M(q) v + C(q, qd) qd + G(q)`, the task's hook (the `setpoints`
+task: the chip's float32 RNEA of its nominal model, firmware/rnea.py). With the perfect model each joint's
+error obeys `e'' + kd e' + kp e = 0`. IQ: `e`, `qd_m`, `v` in Q24 / Q20 / Q20, converted to float32 for the
+model, the torque back to Q20 N m; float32: all float32. The output is the joint torque; the ISR saturates
+it at each joint's full scale (the controller runs on boards whose joints' full scales differ). It needs a
+task with the hook `inverse_dynamics` (refused otherwise).
+"""
+
 SPEC = ControllerSpec(
     name="ctc", summary="computed-torque control through the task's inverse dynamics (peer study sec. 3)",
     gains=GAINS, encoded=ENCODED, state=RATE_STATE, options=(FC_HZ,), make_step=make_ctc_step,
-    n_joints=3, task_hooks=(HOOK,), isr_saturates=True)
+    n_joints=3, task_hooks=(HOOK,), isr_saturates=True, law=LAW)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains

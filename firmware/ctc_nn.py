@@ -143,10 +143,20 @@ def make_ctc_nn_step(A: Arith, task=None):
     return step
 
 
+LAW = """
+The law of `ctc` with its six gains from a feed-forward network of the joint errors, every period
+(reference/peer-3dof-ctc-nn-gwo.md section 4): `h = tansig(W1 e + b1)` (10 neurons), `y = logsig(W2 h + b2)`
+(6 outputs in (0, 1)), `(Kp1, Kp2, Kp3, Kd1, Kd2, Kd3) = s * y`; `tansig(n) = 2 / (1 + exp(-2 n)) - 1`,
+`logsig(n) = 1 / (1 + exp(-n))`. The 112 parameters are gain blocks once per controller (`w1` and `w2` row
+by row); the network runs in float32 in both builds (the F28335's FPU), its IQ build carries the parameters
+as Q24 / Q16 constants and hands Q16 gains to the IQ law. Default: the network at the centre of the
+reference's box (W = 0, b = 0, s = 25: every gain 12.5).
+"""
+
 SPEC = ControllerSpec(
     name="ctc_nn",
     summary="computed-torque control, gains from a 3-10-6 network of the errors (peer study sec. 4)",
     gains=(), encoded=ENCODED, state=RATE_STATE, options=(FC_HZ,), make_step=make_ctc_nn_step,
-    n_joints=N_JOINTS, task_hooks=(HOOK,), isr_saturates=True, blocks=BLOCKS)
+    n_joints=N_JOINTS, task_hooks=(HOOK,), isr_saturates=True, blocks=BLOCKS, law=LAW)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains

@@ -296,6 +296,8 @@ class ControllerSpec:
     task_hooks : tuple of str
         The task kernels the step calls (:attr:`firmware.tasks.Task.hooks`); a task without one of them is
         refused. A controller with hooks has a step factory ``make_step(A, task=...)``.
+    law : str
+        The law in Markdown, a few lines (``docs/controllers.md`` prints it under the heading); optional.
     blocks : tuple of GainBlock
         Gains present once per controller (:class:`GainBlock`), after the joints' gains in
         :attr:`gain_names` and after the joints' blocks in the encoded gain array (at ``<NAME>_B_<NAME>``
@@ -323,6 +325,7 @@ class ControllerSpec:
     task_hooks: tuple[str, ...] = ()
     isr_saturates: bool = False
     blocks: tuple[GainBlock, ...] = ()
+    law: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"
@@ -592,11 +595,14 @@ class ControllerSpec:
     # -------------------------------------------------------------------------------------------- docs
     def doc_tables(self) -> str:
         """Markdown tables of gains, encoded constants, state and options (``docs/controllers.md``)."""
-        out = [f"## `{self.name}`: {self.summary}", "",
-               f"Gains per joint (names `<name>1` .. `<name>{self.n_joints}`):", "",
-               "| gain | unit | default per joint | range | meaning |", "|---|---|---|---|---|"]
-        out += [f"| `{g.name}` | {g.unit} | {', '.join(f'{d:g}' for d in g.default)} | [{g.lo:g}, {g.hi:g}] "
-                f"| {g.doc} |" for g in self.gains]
+        out = [f"## `{self.name}`: {self.summary}", "", *([self.law.strip(), ""] if self.law else [])]
+        if self.gains:
+            out += [f"Gains per joint (names `<name>1` .. `<name>{self.n_joints}`):", "",
+                    "| gain | unit | default per joint | range | meaning |", "|---|---|---|---|---|"]
+            out += [f"| `{g.name}` | {g.unit} | {', '.join(f'{d:g}' for d in g.default)} | "
+                    f"[{g.lo:g}, {g.hi:g}] | {g.doc} |" for g in self.gains]
+        else:
+            out += ["Gains per joint: none."]
         if self.blocks:
             out += ["", "Gain blocks, once per controller (names `<block>_1` .. `<block>_<size>`):", "",
                     "| block | unit | size | range | Q | meaning |", "|---|---|---|---|---|---|"]

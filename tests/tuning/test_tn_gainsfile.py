@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware.registry import controller_names
 from tuning.gainsfile import load_firmware_gains, load_gains, read_gains, save_gains
 from tuning.optimizer import Bounds
 
@@ -339,7 +340,8 @@ def test_an_explicit_other_arith_is_refused_saying_how_to_proceed(tmp_path):
 @pytest.mark.parametrize(
     "head, message",
     [('controller = "pdi"\narith = "fixed"\n',
-      "controller = 'pdi' is not known (did you mean 'pid'?); allowed: ['pid', 'flic', 'smc']"),
+      "controller = 'pdi' is not known (did you mean 'pid'?); allowed: "
+      f"{list(controller_names())}"),
      ('controller = "pid"\narith = "fixd"\n',
       "arith = 'fixd' is not known (did you mean 'fixed'?); allowed: ['fixed', 'float']")],
 )
