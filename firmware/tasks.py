@@ -312,13 +312,18 @@ def _setpoints(params: dict[str, Any]) -> Task:
     if unknown or not {"home", "setpoints", "seconds"} <= set(params):
         raise ValueError(f"task 'setpoints' takes home (rad, one per joint), setpoints (rows [t, q1 .. qn]), "
                          f"seconds and optionally model: got {sorted(params)}")
-    home = [float(v) for v in params["home"]]
+    try:
+        home = [float(v) for v in params["home"]]
+        rows = [[float(v) for v in row] for row in params["setpoints"]]
+        seconds = float(params["seconds"])
+    except (TypeError, ValueError):
+        raise ValueError(f"task 'setpoints': home = {params['home']!r} must be a list of angles [rad], "
+                         f"setpoints = {params['setpoints']!r} a list of rows [t, q1 .. qn], seconds = "
+                         f"{params['seconds']!r} a number") from None
     n = len(home)
     if not (1 <= n <= 6 and all(np.isfinite(home))):
         raise ValueError(f"task 'setpoints': home = {home} must be 1 .. 6 finite angles [rad]")
-    seconds = float(params["seconds"])
     n_ticks = _n_ticks("setpoints", seconds)
-    rows = [list(map(float, row)) for row in params["setpoints"]]
     if not 1 <= len(rows) <= 64:
         raise ValueError(f"task 'setpoints': {len(rows)} set-point rows; allowed 1 .. 64")
     t_prev = -1.0

@@ -69,6 +69,8 @@ def test_home_holds_before_the_first_row() -> None:
     ({"home": [0.0], "setpoints": [[1.0, 1.0]], "seconds": 1.0}, r"setpoints\[1\] time 1.0 s is outside"),
     ({"home": [0.0], "setpoints": [[-0.1, 1.0]], "seconds": 1.0}, r"setpoints\[1\] time -0.1 s is outside"),
     ({"home": [0.0], "setpoints": [], "seconds": 1.0}, "0 set-point rows; allowed 1 .. 64"),
+    ({"home": [0.0], "setpoints": [1.0], "seconds": 1.0}, "a list of rows"),
+    ({"home": 0.0, "setpoints": [[0.0, 1.0]], "seconds": 1.0}, "must be a list of angles"),
     ({"home": [0.0], "setpoints": [[0.0, 1.0]], "seconds": 1.0,
       "model": {"gravity": [0, 0, -9.81], "links": []}}, r"model.links has 0 links; allowed 1 .. 6"),
     ({"home": [0.0], "setpoints": [[0.0, 1.0]], "seconds": 1.0, "model": {"gravity": [0, 0, -9.81], "links": [
