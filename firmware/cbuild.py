@@ -147,6 +147,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         "task_helix_reference": ([_P, _I64, _I32, _P], None),
         "task_quintic_reference": ([_P, _I64, _I32, _P], None),
         "task_helix_ik": ([_P, _F32, _F32, _F32, _P], None),
+        "task_contour_reference": ([_P, _I64, _I32, _P], None),
+        "task_contour_position_reference": ([_P, _F32, _P], None),
         "task_circle_feedforward": ([_P, _I32, _P], None), "task_zero_feedforward": ([_P, _I32, _P], None),
         "isr_task": ([_P, _I64, _P], None), "isr_layout_constants": ([_P], None),
         "traj_ik": ([_P, _F32, _F32, _P, _P], None),

@@ -227,6 +227,12 @@ C_TASKS: dict[str, tuple[str, str]] = {
     "prm2dof-circle": ("task_circle_reference", "task_circle_feedforward"),
     "dh3-helix": ("task_helix_reference", "task_zero_feedforward"),
     "joint-quintic": ("task_quintic_reference", "task_zero_feedforward"),
+    "planar3r-contour": ("task_contour_reference", "task_zero_feedforward"),
+}
+#: The C functions of the tasks' hooks (:attr:`firmware.tasks.Task.hooks`): the board header names each
+#: ``BOARD_TASK_HOOK_<NAME>`` (a controller's C body that calls a hook needs its macro).
+C_TASK_HOOKS: dict[str, dict[str, str]] = {
+    "planar3r-contour": {"position_reference": "task_contour_position_reference"},
 }
 #: The board header of the study's board and task, shipped in ``firmware/c`` (``board.h``'s default).
 DEFAULT_BOARD_HEADER = "board_prm2dof.h"
@@ -246,6 +252,12 @@ def _task_data_names(task) -> list[str]:
         return list(tasks.HELIX_KEYS)
     if task.name == "joint-quintic":
         return ["seconds", *(f"home{j + 1}" for j in range(n)), *(f"goal{j + 1}" for j in range(n))]
+    if task.name == "planar3r-contour":
+        from firmware import contour
+
+        n_tab = int(task.data[contour.C_NTAB])
+        return [*contour.CONTOUR_KEYS, *(f"hold{j + 1}" for j in range(contour.N_JOINTS)),
+                *(f"{what}[{i}]" for what in ("q2", "q3", "dq2", "dq3") for i in range(n_tab))]
     return [f"data[{i}]" for i in range(len(task.data))]
 
 
@@ -335,6 +347,8 @@ def board_header(io: BoardIO, task) -> str:
         f"#define BOARD_TASK_NAME \"{task.name}\"",
         f"#define BOARD_TASK_REFERENCE {ref_fn}",
         f"#define BOARD_TASK_FEEDFORWARD {ff_fn}",
+        *(f"#define BOARD_TASK_HOOK_{_c_ident(hook)} {fn}"
+          for hook, fn in C_TASK_HOOKS.get(task.name, {}).items()),
         f"#define BOARD_TASK_N_TICKS {task.n_ticks}",
         f"#define BOARD_TASK_N_DATA {len(task.data)}",
         "#define BOARD_TASK_DATA_INIT { \\",

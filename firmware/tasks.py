@@ -22,6 +22,10 @@ Shipped tasks (:data:`TASKS`, :func:`make_task`):
   (``q = q0 (1 - s(u)) + q_goal s(u)``, ``s = 10 u^3 - 15 u^4 + 6 u^5``, ``u = t / T``: exactly ``q0`` and
   ``q_goal`` at the ends in float32), then holding the goal.
   No feed-forward model.
+- ``planar3r-contour``: the position-domain peer study's Cartesian contours on a planar 3R arm
+  (reference/peer-3r-position-domain.md section 3; :mod:`firmware.contour`): a line or a circle at a fixed
+  tip orientation, quintic ``s(t)``, closed-form inverse kinematics (q2 > 0). No feed-forward model; the
+  hook ``"position_reference"`` gives the slaves' references as functions of the master angle.
 
 After its last tick a task holds its end pose at rest. Every task starts at its :attr:`Task.home` pose: the
 board powers up there (counts 0), and the plant starts there at rest.
@@ -285,11 +289,29 @@ def _task_data(task: str, params: dict[str, Any], keys: tuple[str, ...]) -> np.n
     return data
 
 
+# ---------------------------------------------------------------------------------- planar3r-contour
+#: Tasks whose data carry the joint torques that hold the arm at its home pose (parameter ``hold``, N m):
+#: the host computes them from the arm file (:mod:`hil.system`).
+HOLDING_TASKS = ("planar3r-contour",)
+
+
+def _planar3r_contour(params: dict[str, Any]) -> Task:
+    from firmware import contour
+
+    data, summary = contour.contour_data("planar3r-contour", params)
+    n_ticks = _n_ticks("planar3r-contour", float(data[contour.C_T]))
+    home = contour.check_reference("planar3r-contour", data, n_ticks)
+    return Task("planar3r-contour", contour.N_JOINTS, data, contour.contour_reference, _zero_feedforward,
+                False, home, n_ticks, summary,
+                hooks={"position_reference": contour.contour_position_reference})
+
+
 #: The shipped tasks: name -> factory of the task from its parameters.
 TASKS: dict[str, Callable[[dict[str, Any]], Task]] = {
     "prm2dof-circle": _prm2dof_circle,
     "dh3-helix": _dh3_helix,
     "joint-quintic": _joint_quintic,
+    "planar3r-contour": _planar3r_contour,
 }
 
 

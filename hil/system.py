@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from firmware.registry import Firmware, make_firmware
-from firmware.tasks import DEFAULT_TASK, Task, make_task
+from firmware.tasks import DEFAULT_TASK, HOLDING_TASKS, Task, make_task
 from hardware.board import Board, JointIO, default_board
 from plant.armfile import ArmModel, load_arm
 from plant.robot import PlantParams
@@ -111,8 +111,16 @@ def board_of(arm: ArmModel, home: tuple[float, ...]) -> Board:
     return Board(arm.name, tuple(joints), tuple(home))
 
 
+def _holding_torques(arm: ArmModel, home: tuple[float, ...]) -> list[float]:
+    """The joint torques that hold ``arm`` at rest at ``home`` [N m], G(q0) of its links (the bumpless start
+    of reference/peer-3r-position-domain.md section 2.5 item 4: the chip carries them in its task data)."""
+    from plant import rigidbody as rb
+
+    return [float(v) for v in rb.gravity(np.array(home, np.float64), rb.pack_chain(arm))]
+
+
 @lru_cache(maxsize=16)
-def _load(path: str, mtime_ns: int) -> System:
+def _load(path: str, mtime_ns: int, task_params: tuple[tuple[str, Any], ...] = ()) -> System:
     arm = load_arm(path)
     with open(path, "rb") as fh:
         raw = tomllib.load(fh).get("firmware", {})
@@ -124,6 +132,8 @@ def _load(path: str, mtime_ns: int) -> System:
         raise ValueError(f"{path}: [firmware.gains.<controller>] tables expected, got {gains!r}")
     if not isinstance(raw.get("task_params", {}), dict):
         raise ValueError(f"{path}: [firmware] task_params must be a table of the task's parameters")
+    if task_params:  # a study's own parameters of the arm's task (e.g. another contour): all of them
+        raw = {**raw, "task_params": dict(task_params)}
     if arm.n_joints == 2 and arm.kind == "planar" and "task" not in raw:
         return _study_board(path, arm, raw)
     if "task" not in raw:
@@ -131,6 +141,9 @@ def _load(path: str, mtime_ns: int) -> System:
                          f"{arm.n_joints}-joint arm (tasks: firmware/tasks.py)")
     try:
         task = make_task(raw["task"], raw.get("task_params", {}))
+        if task.name in HOLDING_TASKS:
+            hold = _holding_torques(arm, task.home)
+            task = make_task(raw["task"], {**raw.get("task_params", {}), "hold": hold})
     except ValueError as exc:
         raise ValueError(f"{path}: [firmware] {exc}") from None
     if task.n_joints != arm.n_joints:
@@ -179,8 +192,16 @@ def _check_gains(path: str, n_joints: int, gains: dict[str, dict[str, Any]]) -> 
             raise ValueError(f"{path}: [firmware.gains.{controller}]: {exc}") from None
 
 
-def load_system(path: str | Path) -> System:
+def load_system(path: str | Path, task_params: dict[str, Any] | None = None) -> System:
     """The system of an arm file (see the module docstring).
+
+    Parameters
+    ----------
+    path : path
+        The arm file.
+    task_params : dict, optional
+        Parameters of the arm file's task that replace its ``[firmware.task_params]`` (all of them): a study
+        running the same arm on another contour (``{"contour": "circle", ...}``).
 
     Raises
     ------
@@ -190,4 +211,14 @@ def load_system(path: str | Path) -> System:
     p = Path(path)
     if not p.is_file():
         load_arm(p)  # its one-line error naming the shipped arm files
-    return _load(str(p), p.stat().st_mtime_ns)
+    frozen = tuple(sorted((k, _frozen(v)) for k, v in (task_params or {}).items()))
+    return _load(str(p), p.stat().st_mtime_ns, frozen)
+
+
+def _frozen(value: Any) -> Any:
+    """A hashable copy of a TOML value (the cache key of :func:`load_system`)."""
+    if isinstance(value, list | tuple):
+        return tuple(_frozen(v) for v in value)
+    if isinstance(value, dict):
+        raise ValueError(f"task_params: {value!r}: a task parameter is a number, a string or a list")
+    return value

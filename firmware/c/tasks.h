@@ -31,6 +31,36 @@ void task_helix_reference(const float *p, int64_t k, int32_t n, float *r);
 /* joint-quintic (any n): data (seconds, home[n], goal[n]). */
 void task_quintic_reference(const float *p, int64_t k, int32_t n, float *r);
 
+/* planar3r-contour (n = 3): a Cartesian line or circle of a planar 3R arm (firmware/contour.py); data
+ * layout TASK_C_* (contour.CONTOUR_KEYS), then hold[3] (N m) at TASK_C_HOLD, then the table over the master
+ * angle q2[N], q3[N], q2'[N], q3'[N] at TASK_C_TABLE (N = p[TASK_C_N_TABLE]). */
+#define TASK_C_L1 0
+#define TASK_C_L2 1
+#define TASK_C_L3 2
+#define TASK_C_PHI 3
+#define TASK_C_SHAPE 4
+#define TASK_C_X0 5
+#define TASK_C_Y0 6
+#define TASK_C_X1 7
+#define TASK_C_Y1 8
+#define TASK_C_XC 9
+#define TASK_C_YC 10
+#define TASK_C_RADIUS 11
+#define TASK_C_THETA0 12
+#define TASK_C_TURNS 13
+#define TASK_C_SECONDS 14
+#define TASK_C_GUIDE0 15
+#define TASK_C_GUIDE_RATE 16
+#define TASK_C_N_TABLE 17
+#define TASK_C_QM0 18
+#define TASK_C_DQM 19
+#define TASK_C_HOLD 20
+#define TASK_C_TABLE 23
+void task_contour_reference(const float *p, int64_t k, int32_t n, float *r);
+/* Hook "position_reference": out[0:2] = q_d of joints 2, 3 [rad], out[2:4] = q'_d [rad/rad] at master angle
+ * qm (Hermite / linear in the table, end values held outside it). */
+void task_contour_position_reference(const float *p, float qm, float *out);
+
 /* No feed-forward model: r[3n:5n] = 0. */
 void task_zero_feedforward(const float *p, int32_t n, float *r);
 
