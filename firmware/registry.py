@@ -40,7 +40,7 @@ from hardware.board import Board, default_board
 from hardware.driver import DEFAULT_SAFE_STATE, safe_drive
 
 #: The controllers of this package, each the ``SPEC`` of module ``firmware.<name>``.
-BUILTIN_CONTROLLERS = ("pid", "flic", "smc")
+BUILTIN_CONTROLLERS = ("pid", "flic", "smc", "pdc")
 
 #: Entry-point group of controllers from other packages (each entry point loads a ControllerSpec).
 ENTRY_POINT_GROUP = "dsptwin.controllers"

@@ -64,7 +64,8 @@ def test_a_malformed_spec_is_refused_naming_the_field(changes, message) -> None:
 
 
 def test_unknown_controllers_name_the_registered_ones() -> None:
-    with pytest.raises(ValueError, match=r"controller = 'lqr' is not one of \['flic', 'pid', 'smc'"):
+    names = ", ".join(repr(n) for n in sorted(registry.BUILTIN_CONTROLLERS))  # the built-in ones at least
+    with pytest.raises(ValueError, match=r"controller = 'lqr' is not one of \[" + names):
         registry.get_spec("lqr")
 
 
