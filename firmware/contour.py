@@ -37,6 +37,7 @@ import numpy as np
 from firmware.f32math import atan2f, cosf, sinf, sqrtf
 from firmware.kernel import kernel
 from firmware.spec import DT_S
+from firmware.tasks import two_link_rates
 
 CONTOUR_KEYS = ("l1", "l2", "l3", "phi", "shape", "x0", "y0", "x1", "y1", "xc", "yc", "radius", "theta0",
                 "turns", "seconds", "guide0", "guide_rate", "n_table", "qm0", "dqm")
@@ -108,26 +109,8 @@ def contour_reference(p, k, r):
     vy = ys * sd
     ax = xss * sd * sd + xs * sdd
     ay = yss * sd * sd + ys * sdd
-    l1 = p[C_L1]
-    l2 = p[C_L2]
-    c1 = cosf(q1)
-    s1 = sinf(q1)
-    c12 = cosf(q1 + q2)
-    s12 = sinf(q1 + q2)
-    # J = d(Wx, Wy)/d(q1, q2) = [[-l1 s1 - l2 s12, -l2 s12], [l1 c1 + l2 c12, l2 c12]]
-    j11 = -l1 * s1 - l2 * s12
-    j12 = -l2 * s12
-    j21 = l1 * c1 + l2 * c12
-    j22 = l2 * c12
-    det = j11 * j22 - j12 * j21
-    qd1 = (j22 * vx - j12 * vy) / det
-    qd2 = (j11 * vy - j21 * vx) / det
-    w1 = qd1
-    w12 = qd1 + qd2
-    bx = ax + l1 * c1 * w1 * w1 + l2 * c12 * w12 * w12  # a - Jdot qd
-    by = ay + l1 * s1 * w1 * w1 + l2 * s12 * w12 * w12
-    qdd1 = (j22 * bx - j12 * by) / det
-    qdd2 = (j11 * by - j21 * bx) / det
+    # the wrist moves as the tip (phi is constant): links 1 and 2 are a 2R arm
+    qd1, qd2, qdd1, qdd2 = two_link_rates(p[C_L1], p[C_L2], q1, q2, vx, vy, ax, ay)
     r[0], r[1], r[2] = q1, q2, q3
     r[3], r[4], r[5] = qd1, qd2, -qd1 - qd2
     r[6], r[7], r[8] = qdd1, qdd2, -qdd1 - qdd2
@@ -316,6 +299,25 @@ def contour_data(name: str, params: dict[str, Any]) -> tuple[np.ndarray, str]:
     data = np.concatenate([head, table]).astype(np.float32)
     data.setflags(write=False)
     return data, summary
+
+
+def contour_geometry(task: Any) -> np.ndarray:
+    """The contour of a ``planar3r-contour`` task as the loop's contour costs take it (float64):
+    ``[shape (0 line, 1 circle), x0, y0, dx, dy, xc, yc, radius]``.
+
+    Raises
+    ------
+    ValueError
+        For another task (it has no contour).
+    """
+    if task.name != "planar3r-contour":
+        raise ValueError(f"task {task.name!r} has no contour: the contour costs (ise, iae, msmae) need the "
+                         "task planar3r-contour")
+    # the decimals the task was given (the shortest decimal that rounds to each float32), not the float32
+    # values: 0.6 m, not 0.6000000238 m, whose 2.4e-8 m would bias a millimetre-level cost by 1e-5
+    p = [float(str(v)) for v in np.asarray(task.data, np.float32)[:len(CONTOUR_KEYS)]]
+    return np.array([p[C_SHAPE], p[C_X0], p[C_Y0], p[C_X1] - p[C_X0], p[C_Y1] - p[C_Y0], p[C_XC], p[C_YC],
+                     p[C_R]])
 
 
 def check_reference(name: str, data: np.ndarray, n_ticks: int) -> tuple[float, float, float]:

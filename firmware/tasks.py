@@ -156,6 +156,30 @@ def helix_fk(p, q1, q2, q3):
 
 
 @kernel
+def two_link_rates(la, lb, qa, qb, vx, vy, ax, ay):
+    """Joint rates and accelerations ``(qd_a, qd_b, qdd_a, qdd_b)`` of a planar 2R arm (links ``la``, ``lb``,
+    angles ``qa`` from the plane's x axis and ``qb`` relative) whose tip moves at ``(vx, vy)`` with
+    acceleration ``(ax, ay)``: ``J qd = v``, ``J qdd = a - Jdot qd``."""
+    ca = cosf(qa)
+    sa = sinf(qa)
+    cab = cosf(qa + qb)
+    sab = sinf(qa + qb)
+    # J = [[-la sa - lb sab, -lb sab], [la ca + lb cab, lb cab]], det = la lb sin qb
+    j11 = -la * sa - lb * sab
+    j12 = -lb * sab
+    j21 = la * ca + lb * cab
+    j22 = lb * cab
+    det = j11 * j22 - j12 * j21
+    qda = (j22 * vx - j12 * vy) / det
+    qdb = (j11 * vy - j21 * vx) / det
+    wa = qda
+    wab = qda + qdb
+    b1 = ax + la * ca * wa * wa + lb * cab * wab * wab  # a - Jdot qd
+    b2 = ay + la * sa * wa * wa + lb * sab * wab * wab
+    return qda, qdb, (j22 * b1 - j12 * b2) / det, (j11 * b2 - j21 * b1) / det
+
+
+@kernel
 def _helix_reference(p, k, r):
     n_ticks = np.int64(p[H_T] / _DT + np.float32(0.5))
     moving = k < n_ticks
@@ -185,26 +209,10 @@ def _helix_reference(p, k, r):
     qd1 = (x * vy - y * vx) / (rho * rho)
     qdd1 = (x * ay - y * ax) / (rho * rho) - _F2 * rho_d * qd1 / rho
     rho_dd = (vx * vx + vy * vy + x * ax + y * ay) / rho - rho_d * rho_d / rho
-    a2 = p[H_A2]
-    a3 = p[H_A3]
-    c2 = cosf(q2)
-    s2 = sinf(q2)
-    c23 = cosf(q2 + q3)
-    s23 = sinf(q2 + q3)
-    # J = d(rho, z)/d(q2, q3) = [[-a2 s2 - a3 s23, -a3 s23], [a2 c2 + a3 c23, a3 c23]], det = a2 a3 sin q3
-    j11 = -a2 * s2 - a3 * s23
-    j12 = -a3 * s23
-    j21 = a2 * c2 + a3 * c23
-    j22 = a3 * c23
-    det = j11 * j22 - j12 * j21
-    qd2 = (j22 * rho_d - j12 * vz) / det
-    qd3 = (j11 * vz - j21 * rho_d) / det
-    w2 = qd2
-    w23 = qd2 + qd3
-    b1 = rho_dd + a2 * c2 * w2 * w2 + a3 * c23 * w23 * w23
-    b2 = a2 * s2 * w2 * w2 + a3 * s23 * w23 * w23  # z'' = 0 on the helix
+    # the shoulder and the elbow: a 2R arm in the (reach, height) plane, z'' = 0 on the helix
+    qd2, qd3, qdd2, qdd3 = two_link_rates(p[H_A2], p[H_A3], q2, q3, rho_d, vz, rho_dd, _F0)
     r[3], r[4], r[5] = qd1, qd2, qd3
-    r[6], r[7], r[8] = qdd1, (j22 * b1 - j12 * b2) / det, (j11 * b2 - j21 * b1) / det
+    r[6], r[7], r[8] = qdd1, qdd2, qdd3
 
 
 @kernel

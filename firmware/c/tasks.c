@@ -20,6 +20,33 @@ void task_circle_feedforward(const float *p, int32_t n, float *r)
     model_feedforward(p, r[0], r[1], r[2], r[3], r[4], r[5], r + 6);
 }
 
+/* tasks.two_link_rates: w = (qd_a, qd_b, qdd_a, qdd_b) of a planar 2R arm (links la, lb, angles qa, qb
+ * relative) whose tip moves at (vx, vy) with acceleration (ax, ay): J qd = v, J qdd = a - Jdot qd */
+static void task_two_link_rates(float la, float lb, float qa, float qb, float vx, float vy, float ax, float ay,
+                                float *w)
+{
+    const float ca = f32_cosf(qa);
+    const float sa = f32_sinf(qa);
+    const float cab = f32_cosf(qa + qb);
+    const float sab = f32_sinf(qa + qb);
+    /* J = [[-la sa - lb sab, -lb sab], [la ca + lb cab, lb cab]], det = la lb sin qb */
+    const float j11 = -la * sa - lb * sab;
+    const float j12 = -lb * sab;
+    const float j21 = la * ca + lb * cab;
+    const float j22 = lb * cab;
+    const float det = j11 * j22 - j12 * j21;
+    const float qda = (j22 * vx - j12 * vy) / det;
+    const float qdb = (j11 * vy - j21 * vx) / det;
+    const float wa = qda;
+    const float wab = qda + qdb;
+    const float b1 = ax + la * ca * wa * wa + lb * cab * wab * wab; /* a - Jdot qd */
+    const float b2 = ay + la * sa * wa * wa + lb * sab * wab * wab;
+    w[0] = qda;
+    w[1] = qdb;
+    w[2] = (j22 * b1 - j12 * b2) / det;
+    w[3] = (j11 * b2 - j21 * b1) / det;
+}
+
 void task_helix_ik(const float *p, float x, float y, float z, float *q)
 {
     const float a2 = p[TASK_H_A2];
@@ -47,8 +74,7 @@ void task_helix_reference(const float *p, int64_t k, int32_t n, float *r)
     const float x = p[TASK_H_XC] + rad * cw;
     const float y = p[TASK_H_YC] + rad * sw;
     const float z = p[TASK_H_Z0] + p[TASK_H_VZ] * t;
-    float q[3], vx, vy, vz, ax, ay, rho, rho_d, qd1, qdd1, rho_dd, a2, a3, c2, s2, c23, s23;
-    float j11, j12, j21, j22, det, qd2, qd3, w2, w23, b1, b2;
+    float q[3], vx, vy, vz, ax, ay, rho, rho_d, qd1, qdd1, rho_dd, jr[4];
     int32_t i;
     (void)n;
     task_helix_ik(p, x, y, z, q);
@@ -72,30 +98,14 @@ void task_helix_reference(const float *p, int64_t k, int32_t n, float *r)
     qd1 = (x * vy - y * vx) / (rho * rho);
     qdd1 = (x * ay - y * ax) / (rho * rho) - 2.0f * rho_d * qd1 / rho;
     rho_dd = (vx * vx + vy * vy + x * ax + y * ay) / rho - rho_d * rho_d / rho;
-    a2 = p[TASK_H_A2];
-    a3 = p[TASK_H_A3];
-    c2 = f32_cosf(q[1]);
-    s2 = f32_sinf(q[1]);
-    c23 = f32_cosf(q[1] + q[2]);
-    s23 = f32_sinf(q[1] + q[2]);
-    /* J = d(rho, z)/d(q2, q3) = [[-a2 s2 - a3 s23, -a3 s23], [a2 c2 + a3 c23, a3 c23]], det = a2 a3 sin q3 */
-    j11 = -a2 * s2 - a3 * s23;
-    j12 = -a3 * s23;
-    j21 = a2 * c2 + a3 * c23;
-    j22 = a3 * c23;
-    det = j11 * j22 - j12 * j21;
-    qd2 = (j22 * rho_d - j12 * vz) / det;
-    qd3 = (j11 * vz - j21 * rho_d) / det;
-    w2 = qd2;
-    w23 = qd2 + qd3;
-    b1 = rho_dd + a2 * c2 * w2 * w2 + a3 * c23 * w23 * w23;
-    b2 = a2 * s2 * w2 * w2 + a3 * s23 * w23 * w23; /* z'' = 0 on the helix */
+    /* the shoulder and the elbow: a 2R arm in the (reach, height) plane, z'' = 0 on the helix */
+    task_two_link_rates(p[TASK_H_A2], p[TASK_H_A3], q[1], q[2], rho_d, vz, rho_dd, 0.0f, jr);
     r[3] = qd1;
-    r[4] = qd2;
-    r[5] = qd3;
+    r[4] = jr[0];
+    r[5] = jr[1];
     r[6] = qdd1;
-    r[7] = (j22 * b1 - j12 * b2) / det;
-    r[8] = (j11 * b2 - j21 * b1) / det;
+    r[7] = jr[2];
+    r[8] = jr[3];
 }
 
 void task_quintic_reference(const float *p, int64_t k, int32_t n, float *r)
@@ -166,8 +176,7 @@ void task_contour_reference(const float *p, int64_t k, int32_t n, float *r)
 {
     const int64_t n_ticks = (int64_t)(p[TASK_C_SECONDS] / DT + 0.5f);
     int64_t kk = k < n_ticks ? k : n_ticks;
-    float u, t_total, s, sd, sdd, c[6], q[3], vx, vy, ax, ay, l1, l2, c1, s1, c12, s12;
-    float j11, j12, j21, j22, det, qd1, qd2, w1, w12, bx, by, qdd1, qdd2;
+    float u, t_total, s, sd, sdd, c[6], q[3], vx, vy, ax, ay, jr[4];
     (void)n;
     if (kk < 0) {
         kk = 0;
@@ -183,35 +192,17 @@ void task_contour_reference(const float *p, int64_t k, int32_t n, float *r)
     vy = c[3] * sd;
     ax = c[4] * sd * sd + c[2] * sdd;
     ay = c[5] * sd * sd + c[3] * sdd;
-    l1 = p[TASK_C_L1];
-    l2 = p[TASK_C_L2];
-    c1 = f32_cosf(q[0]);
-    s1 = f32_sinf(q[0]);
-    c12 = f32_cosf(q[0] + q[1]);
-    s12 = f32_sinf(q[0] + q[1]);
-    /* J = d(Wx, Wy)/d(q1, q2) = [[-l1 s1 - l2 s12, -l2 s12], [l1 c1 + l2 c12, l2 c12]] */
-    j11 = -l1 * s1 - l2 * s12;
-    j12 = -l2 * s12;
-    j21 = l1 * c1 + l2 * c12;
-    j22 = l2 * c12;
-    det = j11 * j22 - j12 * j21;
-    qd1 = (j22 * vx - j12 * vy) / det;
-    qd2 = (j11 * vy - j21 * vx) / det;
-    w1 = qd1;
-    w12 = qd1 + qd2;
-    bx = ax + l1 * c1 * w1 * w1 + l2 * c12 * w12 * w12; /* a - Jdot qd */
-    by = ay + l1 * s1 * w1 * w1 + l2 * s12 * w12 * w12;
-    qdd1 = (j22 * bx - j12 * by) / det;
-    qdd2 = (j11 * by - j21 * bx) / det;
+    /* the wrist moves as the tip (phi is constant): links 1 and 2 are a 2R arm */
+    task_two_link_rates(p[TASK_C_L1], p[TASK_C_L2], q[0], q[1], vx, vy, ax, ay, jr);
     r[0] = q[0];
     r[1] = q[1];
     r[2] = q[2];
-    r[3] = qd1;
-    r[4] = qd2;
-    r[5] = -qd1 - qd2;
-    r[6] = qdd1;
-    r[7] = qdd2;
-    r[8] = -qdd1 - qdd2;
+    r[3] = jr[0];
+    r[4] = jr[1];
+    r[5] = -jr[0] - jr[1];
+    r[6] = jr[2];
+    r[7] = jr[3];
+    r[8] = -jr[2] - jr[3];
 }
 
 void task_contour_position_reference(const float *p, float qm, float *out)
