@@ -25,7 +25,7 @@ from tuning.optimizer import ALL_METHODS, METHODS
 #: The extra of pyproject.toml that installs an optional package a command may need.
 EXTRAS = {"distributed": "dist", "dask": "dist", "pyarrow": "dist", "msgpack": "can", "serial": "can"}
 # hil.loop.COST_KINDS, stated again so that --help needs no numba import at start-up
-COST_NAMES = ("mrse", "mae", "mrse+mae", "rmse_xyz", "mse_xyz")
+COST_NAMES = ("mrse", "mae", "mrse+mae", "rmse_xyz", "mse_xyz", "ise", "iae", "msmae")
 ARITHS = ("fixed", "float")
 AGGREGATE_NAMES = ("mean", "max")  # tuning.tune.AGGREGATES, without importing numba at start-up
 

@@ -16,9 +16,10 @@ angles::
 - The master-rate regularisation (section 2.5 item 3) clamps the master's increment away from zero by
   ``epsilon`` [rad/s] (the option), keeping its sign; the alternative the reference names (a time-domain
   slave PD while the master is slow) is not implemented.
-- ``rate_ticks`` = 10 by default: the rates are differences over 10 ms, the paper's 100 Hz master sampling
-  (Table 4); 1 gives the plain backward difference of one period. One quantisation step of a 3600-line
-  encoder over one period is 0.44 rad/s.
+- ``rate_ticks`` = 1 by default: the rates are backward differences over one period (no filter, as the
+  reference assumes); 10 differences over 10 ms, the paper's 100 Hz master sampling (Table 4), at the cost
+  of a 5 ms delay in the derivative, which with the published gains destabilises the circle (the studies'
+  files say how much). One quantisation step of a 3600-line encoder over one period is 0.44 rad/s.
 - Integrators store torque (N m, Q20): forward Euler (the torque of period k uses ``I_{k-1}``), clamped to the
   output limit and held while the output is saturated in the direction of ``e`` (as :mod:`firmware.pid`).
 - Bumpless start (the option ``bumpless``, section 2.5 item 4): the first call after a reset loads each
@@ -51,9 +52,9 @@ EPSILON = Option("epsilon", 0.01, "master-rate regularisation: |dq1/dt| is taken
                  "in q'_i = dq_i / dq_1 (reference section 2.5 item 3)", "(0, 10]", lambda x: 0.0 < x <= 10.0)
 BUMPLESS = Option("bumpless", True, "pre-load the integrators with the torques that hold the arm at the home "
                   "pose, G(q0) (reference section 2.5 item 4)")
-RATE_TICKS = Option("rate_ticks", 10.0, "periods the rates are differenced over (10: the paper's 100 Hz "
-                    "master sampling; 1: one period)", f"1 .. {N_HIST} (an integer)",
-                    lambda x: x == int(x) and 1 <= x <= N_HIST)
+RATE_TICKS = Option("rate_ticks", 1.0, "periods the rates are differenced over (1: one period, the "
+                    "plain backward difference; 10: the paper's 100 Hz master sampling)",
+                    f"1 .. {N_HIST} (an integer)", lambda x: x == int(x) and 1 <= x <= N_HIST)
 
 _HI = 1.0e4  # Table 4: every gain in [0, 1e4] [PAPER]
 GAINS = (
@@ -202,11 +203,30 @@ def make_pdc_step(A: Arith, v_limit: float = Q.V_LIMIT, task=None):
     return step
 
 
+DOC = """
+Per 1 ms period, from the measured (eQEP) angles, with increments over `rate_ticks` = M periods (`dq`) and
+over one period (`dq1`):
+
+- master (joint 1), in time: `e = q1_d(t) - q1`, `e' = qd1_d(t) - dq_1 / (M dt)` (derivative on the error,
+  no filter), `tau_1 = kp1 e + kd1 e' + I_1`, `I_1 += ki1 dt e`;
+- slaves (joints 2, 3), in the master's position: `q_id(q1)` and `q'_id(q1)` from the task's hook
+  `position_reference` at the measured `q1`, `e = q_id - q_i`, `q'_i = dq_i / reg(dq_1)` with
+  `reg(x) = sign(x) max(|x|, epsilon M dt)`, `e' = q'_id - q'_i`, `tau_i = kp_i e + kd_i e' + I_i`,
+  `I_i += ki_i e dq1_1` (the integral over the master's angle);
+- integrators in N m, clamped to the output limit, held while the output is saturated in the direction of
+  `e`; with `bumpless` the first call after a reset loads each one (where `ki > 0`) with `G_i(q0)`, the
+  torque that holds the arm at the home pose (the task data carries it); torques clipped to the board's full
+  scale (15 N m on `arms/planar3r.toml`).
+
+Units differ: `kd` is N m s/rad on the master, N m per rad/rad on the slaves; `ki` N m/(rad s) on the
+master, N m/rad^2 on the slaves. Reference: reference/peer-3r-position-domain.md sections 2.4, 2.5.
+"""
+
 SPEC = ControllerSpec(
     name="pdc", summary="position-domain PID: master joint 1 PID in time, slaves PID in the master's angle "
     "(reference/peer-3r-position-domain.md section 2.4)",
     gains=GAINS, encoded=ENCODED, state=STATE, options=(EPSILON, BUMPLESS, RATE_TICKS),
     make_step=make_pdc_step, linearise=None, n_joints=3, uses_model=lambda options: False,
-    task_hooks=("position_reference",))
+    task_hooks=("position_reference",), doc=DOC)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains

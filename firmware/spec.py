@@ -257,6 +257,8 @@ class ControllerSpec:
     task_hooks : tuple of str
         The task kernels the step calls (:attr:`firmware.tasks.Task.hooks`); a task without one of them is
         refused. A controller with hooks has a step factory ``make_step(A, task=...)``.
+    doc : str
+        The law in a few lines of Markdown, for ``docs/controllers.md`` (optional).
     """
 
     name: str
@@ -274,6 +276,7 @@ class ControllerSpec:
     uses_model: Callable[[dict[str, Any]], bool] = field(
         default=lambda options: bool(options.get("feedforward", False)), repr=False, compare=False)
     task_hooks: tuple[str, ...] = ()
+    doc: str = field(default="", repr=False, compare=False)
 
     def __post_init__(self) -> None:
         where = f"controller spec {self.name!r}"
@@ -494,7 +497,7 @@ class ControllerSpec:
     # -------------------------------------------------------------------------------------------- docs
     def doc_tables(self) -> str:
         """Markdown tables of gains, encoded constants, state and options (``docs/controllers.md``)."""
-        out = [f"## `{self.name}`: {self.summary}", "",
+        out = [f"## `{self.name}`: {self.summary}", "", *([self.doc.strip(), ""] if self.doc else []),
                f"Gains per joint (names `<name>1` .. `<name>{self.n_joints}`):", "",
                "| gain | unit | default per joint | range | meaning |", "|---|---|---|---|---|"]
         out += [f"| `{g.name}` | {g.unit} | {', '.join(f'{d:g}' for d in g.default)} | [{g.lo:g}, {g.hi:g}] "

@@ -78,10 +78,22 @@ R_QDES, R_QTRUE, R_QMEAS, R_V = range(4)
 COST_KINDS = {"mrse": 0, "mae": 1, "mrse+mae": 2, "rmse_xyz": 3, "mse_xyz": 4}
 COST_XYZ = COST_KINDS["rmse_xyz"]
 COST_MSE_XYZ = COST_KINDS["mse_xyz"]
+#: Costs on the contour error e_c of the position-domain peer study (reference/peer-3r-position-domain.md
+#: sections 3.5 and 5): the true tip's signed normal distance to the line, or its radius error on the circle
+#: (the task's contour, :func:`firmware.contour.contour_geometry`), sampled every
+#: :data:`CONTOUR_SAMPLE_TICKS` periods (100 Hz, the paper's master sampling rate; the firmware runs at
+#: 1 kHz), rectangle rule: ``ise = sum e_c^2 dt_s`` (m^2 s), ``iae = sum |e_c| dt_s`` (m s), ``msmae =
+#: mean |e_c| + std |e_c| + max |e_c|`` (m, the standard deviation with the N - 1 normaliser).
+COST_KINDS.update({"ise": 5, "iae": 6, "msmae": 7})
+COST_ISE, COST_IAE, COST_MSMAE = COST_KINDS["ise"], COST_KINDS["iae"], COST_KINDS["msmae"]
+CONTOUR_COSTS = (COST_ISE, COST_IAE, COST_MSMAE)
+#: Periods between two contour-error samples: 10 ms at the 1 ms control period.
+CONTOUR_SAMPLE_TICKS = 10
 #: The costs on the tip (they need an arm file's kinematics).
-TIP_COSTS = (COST_XYZ, COST_MSE_XYZ)
+TIP_COSTS = (COST_XYZ, COST_MSE_XYZ, *CONTOUR_COSTS)
 #: The unit of each cost.
-COST_UNITS = {"mrse": "deg", "mae": "deg", "mrse+mae": "deg", "rmse_xyz": "m", "mse_xyz": "m^2"}
+COST_UNITS = {"mrse": "deg", "mae": "deg", "mrse+mae": "deg", "rmse_xyz": "m", "mse_xyz": "m^2",
+              "ise": "m^2 s", "iae": "m s", "msmae": "m"}
 
 #: Early-stop reasons reported per run.
 STOP_NONE, STOP_DIVERGED, STOP_SATURATED = 0, 1, 2
@@ -238,13 +250,14 @@ def _make_run(isr, step, n):
     n_pwm, n_dbg = len(isr_layout(n).pwm), len(isr_layout(n).dbg)
 
     def run_one(sys_state, ctrl_state, gains, pstate, pcoef, pwork, n_ticks, inv_tbprd, record, limits,
-                v_lim, fk_chain, cost_out):
+                v_lim, fk_chain, contour, cost_out):
         """Run up to n_ticks periods; returns (ticks run, stop reason).
 
         cost_out[0] = the cost named by ``limits[2]`` (a :data:`COST_KINDS` value), degrees; when
         ``cost_out`` has three entries, [1] and [2] receive MRSE and MAE. ``v_lim[j]``: the output magnitude
         counted as saturated on joint j. ``fk_chain``: the packed kinematics (:mod:`plant.rigidbody`) the
-        Cartesian cost needs (empty otherwise).
+        Cartesian cost needs (empty otherwise). ``contour``: the contour geometry the contour costs need
+        (:func:`firmware.contour.contour_geometry`; empty otherwise).
         """
         counts = np.zeros(n, np.int64)
         pdir = np.zeros(n, np.int64)
@@ -253,8 +266,9 @@ def _make_run(isr, step, n):
         rec = np.zeros(n_rec, np.float64)
         sat = np.zeros(n, np.int64)
         max_err, max_sat_ticks, kind = limits[0], limits[1], limits[2]
+        on_contour = kind == COST_ISE or kind == COST_IAE or kind == COST_MSMAE
         xyz = kind == COST_XYZ or kind == COST_MSE_XYZ
-        n_fk = n if xyz else 0
+        n_fk = n if xyz or on_contour else 0
         fk_work = np.zeros(n_fk * rb.NWORK + n_fk * n_fk + 4 * n_fk)
         pos_des = np.zeros((n_fk + 1, 3))
         pos_act = np.zeros((n_fk + 1, 3))
@@ -262,6 +276,12 @@ def _make_run(isr, step, n):
         q_des = np.zeros(n_fk)
         q_act = np.zeros(n_fk)
         acc_xyz = np.zeros(3)
+        n_c = 0  # contour-error samples: count, sums of |e_c| and e_c^2, max, Welford's mean and M2 of |e_c|
+        c_abs = 0.0
+        c_sq = 0.0
+        c_max = 0.0
+        c_mean = 0.0
+        c_m2 = 0.0
         acc = 0.0
         acc_abs = 0.0
         reason = STOP_NONE
@@ -294,6 +314,18 @@ def _make_run(isr, step, n):
                 for r in range(3):
                     d = pos_des[n, r] - pos_act[n, r]
                     acc_xyz[r] += d * d
+            if on_contour and k % CONTOUR_SAMPLE_TICKS == 0:  # the true tip against the task's contour
+                for j in range(n):
+                    q_act[j] = rec[R_QTRUE * n + j]
+                rb.k_kinematics(fk_chain, q_act, fk_work, pos_act, fk_rot)
+                ec = abs(contour_error(contour, pos_act[n, 0], pos_act[n, 1]))
+                n_c += 1
+                c_abs += ec
+                c_sq += ec * ec
+                c_max = max(c_max, ec)
+                delta = ec - c_mean
+                c_mean += delta / n_c
+                c_m2 += delta * (ec - c_mean)
             k += 1
             if diverged:
                 reason = STOP_DIVERGED
@@ -312,6 +344,13 @@ def _make_run(isr, step, n):
                                + math.sqrt(acc_xyz[2] / k))
             elif kind == COST_MSE_XYZ:
                 cost_out[0] = (acc_xyz[0] + acc_xyz[1] + acc_xyz[2]) / k
+            elif kind == COST_ISE:
+                cost_out[0] = c_sq * (CONTOUR_SAMPLE_TICKS * DT_S)
+            elif kind == COST_IAE:
+                cost_out[0] = c_abs * (CONTOUR_SAMPLE_TICKS * DT_S)
+            elif kind == COST_MSMAE:
+                std = math.sqrt(c_m2 / (n_c - 1)) if n_c > 1 else 0.0
+                cost_out[0] = c_mean + std + c_max
             else:
                 cost_out[0] = mrse_deg if kind == 0 else (mae_deg if kind == 1 else mrse_deg + mae_deg)
         else:
@@ -321,11 +360,12 @@ def _make_run(isr, step, n):
     run_one_jit = closure_kernel(run_one)
 
     def run_batch(sys_states, ctrl_states, gains, pstates, pcoef, pworks, n_ticks, inv_tbprd, limits, v_lim,
-                  fk_chain, costs, ticks, reasons):
+                  fk_chain, contour, costs, ticks, reasons):
         empty = np.zeros((0, n_rec), np.float64)
         for p in numba.prange(gains.shape[0]):
             k, reason = run_one_jit(sys_states[p], ctrl_states[p], gains[p], pstates[p], pcoef, pworks[p],
-                                    n_ticks, inv_tbprd, empty, limits, v_lim, fk_chain, costs[p:p + 1])
+                                    n_ticks, inv_tbprd, empty, limits, v_lim, fk_chain, contour,
+                                    costs[p:p + 1])
             ticks[p] = k
             reasons[p] = reason
 
@@ -461,6 +501,28 @@ def check_board(plant_params: PlantParams, board: Board | None = None) -> None:
                          f"{DT_S} s (the ISR runs every 1 ms); set [plant] dt = {DT_S} in the arm file")
 
 
+@kernel
+def contour_error(contour, x, y):
+    """The contour error e_c [m] of tip ``(x, y)`` (reference section 3.5): the signed normal distance to the
+    line through ``(x0, y0)`` along ``(dx, dy)`` (positive to its right: ``(x - y) / sqrt 2`` on the
+    study's line), or the distance to the circle's centre minus its radius; ``contour`` is
+    ``[shape (0 line, 1 circle), x0, y0, dx, dy, xc, yc, radius]``."""
+    if contour[0] == 0.0:
+        return ((x - contour[1]) * contour[4] - (y - contour[2]) * contour[3]) / math.hypot(contour[3],
+                                                                                              contour[4])
+    return math.hypot(x - contour[5], y - contour[6]) - contour[7]
+
+
+def contour_for(fw: Firmware, cost: str) -> np.ndarray:
+    """The contour geometry of ``fw``'s task when ``cost`` is a contour cost (ValueError for a task without
+    a contour), else empty."""
+    if cost_kind(cost) not in CONTOUR_COSTS:
+        return np.zeros(0)
+    from firmware.contour import contour_geometry
+
+    return contour_geometry(fw.task)
+
+
 def cost_kind(cost: str) -> int:
     """The kernel code of a cost name; ValueError naming the allowed ones."""
     if cost not in COST_KINDS:
@@ -542,7 +604,7 @@ def simulate(fw: Firmware, gains: np.ndarray | None = None,
     run_one, _ = _make_run(fw.isr, plant.step, n)
     k, reason = run_one(sys_state, ctrl_state, encoded, pstate, plant.coef, plant.work0.copy(), n_ticks,
                         1.0 / fw.tbprd, record, _limits(early_stop, dt), _v_lim(early_stop, fw),
-                        plant.kinematics, cost)
+                        plant.kinematics, np.zeros(0), cost)
     record = record[:k]
 
     def rows(name: str) -> np.ndarray:
@@ -624,8 +686,8 @@ def simulate_batch(fw: Firmware, gains: np.ndarray,
     reasons = np.zeros(n, np.int64)
     _, run_batch = _make_run(fw.isr, plant.step, fw.n_joints)
     run_batch(sys_states, ctrl_states, encoded, pstates, plant.coef, pworks, n_ticks, 1.0 / fw.tbprd,
-              _limits(early_stop, plant.dt, cost), _v_lim(early_stop, fw), plant.kinematics_for(cost), costs,
-              ticks, reasons)
+              _limits(early_stop, plant.dt, cost), _v_lim(early_stop, fw), plant.kinematics_for(cost),
+              contour_for(fw, cost), costs, ticks, reasons)
     return BatchResult(costs=costs, ticks=ticks, stop_reasons=[STOP_NAMES[int(r)] for r in reasons])
 
 

@@ -48,6 +48,7 @@ from tuning.optimizer import (
     ProgressCallback,
     _Tracker,
     as_bounds,
+    check_choice,
     check_int,
     check_real,
     saved_array,
@@ -55,6 +56,17 @@ from tuning.optimizer import (
 )
 
 __all__ = ["de"]
+
+
+#: What happens to a trial gene outside the box (:func:`de`'s ``boundary``).
+BOUNDARIES = ("random", "clip")
+
+
+class _ClippingSolver(DifferentialEvolutionSolver):
+    """scipy's solver with out-of-box trial genes clipped to the box (its unit cube) instead of redrawn."""
+
+    def _ensure_constraint(self, trial: np.ndarray) -> None:
+        np.clip(trial, 0.0, 1.0, out=trial)
 
 
 class _Stop(Exception):
@@ -130,6 +142,7 @@ def de(
     F: float = 0.8,
     CR: float = 0.7,
     strategy: str = "best1bin",
+    boundary: str = "random",
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -159,7 +172,10 @@ def de(
     F, CR : float
         Differential weight (0 <= F <= 2) and crossover probability (0 <= CR <= 1).
     strategy : str
-        scipy strategy name (default ``"best1bin"``).
+        scipy strategy name (default ``"best1bin"``; ``"rand1bin"`` is DE/rand/1/bin).
+    boundary : {"random", "clip"}
+        A trial gene outside the box: redrawn uniformly in it (scipy's own rule) or clipped to the wall it
+        crossed (the position-domain peer study's assumption).
     target, stall_iter, tol, init_positions, callback, resume
         As in :func:`tuning.pso.pso`.
     executor, map, n_chunks
@@ -181,6 +197,7 @@ def de(
     n = check_int("population", population, 5)
     check_real("F", F, 0, 2)
     check_real("CR", CR, 0, 1)
+    check_choice("boundary", boundary, BOUNDARIES)
     if workers is not None and (executor is not None or map is not None):
         raise ValueError("workers: give either workers (scipy's path) or executor/map (ours), not both")
     if workers is not None and not callable(workers):
@@ -201,6 +218,9 @@ def de(
         population=n, max_iter=max_iter, F=float(F), CR=float(CR), strategy=strategy, target=target,
         stall_iter=stall_iter, tol=tol, vectorized=workers is None,
     )  # fmt: skip
+    if boundary != BOUNDARIES[0]:  # named only when not scipy's rule: earlier checkpoints still resume
+        options["boundary"] = boundary
+    solver_class = DifferentialEvolutionSolver if boundary == "random" else _ClippingSolver
 
     common = dict(
         strategy=strategy,
@@ -227,16 +247,14 @@ def de(
                 run.batch(X, costs)
                 return costs
 
-            solver = DifferentialEvolutionSolver(objective, bounds_list, vectorized=True, **common)
+            solver = solver_class(objective, bounds_list, vectorized=True, **common)
         else:
             if callable(workers):
                 inner = workers
             else:
                 pool = multiprocessing.Pool(None if workers == -1 else int(workers))
                 inner = pool.map
-            solver = DifferentialEvolutionSolver(
-                _RowCost(cost), bounds_list, workers=_recording_map(inner, run), **common
-            )
+            solver = solver_class(_RowCost(cost), bounds_list, workers=_recording_map(inner, run), **common)
 
         def snapshot() -> dict[str, Any]:
             energies = solver.population_energies

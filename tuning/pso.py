@@ -24,6 +24,10 @@ Schedules of (w, c1, c2), see :func:`coefficients`:
 - ``"linear"``: w(k) = w_max - (w_max - w_min) k / max_iter for iteration k (default 0.9 -> 0.4, so
   w(max_iter) = w_min), c1 = c2 = 2.0 unless given.
 - ``"constant"``: w, c1, c2 as given (defaults 0.7298, 1.49618, 1.49618).
+- ``"alpha-linear"``: the position-domain peer study's eq. 14-15, the inertia tied to c1 and c2 (given):
+  ``w^k = w_a + (w_b - w_a) (k - 1) / K`` for the k-th move (k = 1 .. K, K = max_iter - 1 moves after the
+  initial swarm), ``w_a = 1 - eps``, ``w_b = (c1 + c2) / 2 - 1 + eps`` (``eps`` default 0.01). With
+  c1 = 0.5, c2 = 1.0 it runs from 0.99 to -0.199 at k = 30: negative at the end, as written.
 
 Reproducibility: all random numbers come from one ``numpy.random.Generator(seed)`` drawn in a fixed order,
 independent of how the cost evaluations are spread over an executor, so the same seed gives a bit-identical
@@ -61,7 +65,7 @@ __all__ = [
     "pso", "move", "keep_better", "coefficients", "SCHEDULES", "TOPOLOGIES", "BOUNDARIES", "reflect", "clip",
 ]
 
-SCHEDULES = ("constriction", "spso2011", "linear", "constant")
+SCHEDULES = ("constriction", "spso2011", "linear", "constant", "alpha-linear")
 TOPOLOGIES = ("gbest", "ring")
 BOUNDARIES = ("reflect", "clip")
 DRAWS = ("dimension", "particle")
@@ -83,6 +87,7 @@ def coefficients(
     c2: float | None = None,
     w_max: float = 0.9,
     w_min: float = 0.4,
+    eps: float | None = None,
 ) -> tuple[float, float, float]:
     """Return (w, c1, c2) used for the velocity update that produces iteration ``iteration``.
 
@@ -98,6 +103,8 @@ def coefficients(
         Only for ``"constant"`` (all three) and ``"linear"`` (c1, c2); the fixed schedules reject them.
     w_max, w_min : float
         End points of the ``"linear"`` schedule.
+    eps : float, optional
+        The ``"alpha-linear"`` schedule's epsilon, 0 <= eps < 1 (default 0.01).
 
     Returns
     -------
@@ -107,6 +114,17 @@ def coefficients(
     check_choice("schedule", schedule, SCHEDULES)
     check_int("max_iter", max_iter, 1)
     check_int("iteration", iteration, 0)
+    if eps is not None and schedule != "alpha-linear":
+        raise ValueError(f"eps: only the 'alpha-linear' schedule takes eps, not {schedule!r}")
+    if schedule == "alpha-linear":
+        if w is not None or c1 is None or c2 is None:
+            raise ValueError("c1, c2: the 'alpha-linear' schedule needs c1 and c2 (w follows from them), "
+                             "not w")
+        e = 0.01 if eps is None else float(check_real("eps", eps, 0, 1, hi_open=True))
+        a1, a2 = _coef("c1", c1, 0.0), _coef("c2", c2, 0.0)
+        w_a, w_b = 1.0 - e, (a1 + a2) / 2.0 - 1.0 + e
+        k = min(max(iteration - 1, 1), max(max_iter - 1, 1))  # the move that produces this iteration
+        return w_a + (w_b - w_a) * (k - 1) / max(max_iter - 1, 1), a1, a2
     if schedule in ("constriction", "spso2011"):
         given = [n for n, v in (("w", w), ("c1", c1), ("c2", c2)) if v is not None]
         if given:
@@ -246,6 +264,7 @@ def pso(
     c2: float | None = None,
     w_max: float = 0.9,
     w_min: float = 0.4,
+    eps: float | None = None,
     topology: str = "gbest",
     ring_k: int = 1,
     vmax_frac: float | None = 0.5,
@@ -276,7 +295,7 @@ def pso(
         Iteration budget (population evaluations, the initial swarm being iteration 1).
     seed : int, optional
         Seed of the ``numpy.random.Generator``; same seed, same run, bit for bit.
-    schedule, w, c1, c2, w_max, w_min
+    schedule, w, c1, c2, w_max, w_min, eps
         Coefficient schedule, see :func:`coefficients`.
     topology : {"gbest", "ring"}
         Global best, or lbest on a ring with ``ring_k`` neighbours on each side.
@@ -326,7 +345,7 @@ def pso(
             f"ring_k: {ring_k} neighbours per side need at least {2 * ring_k + 1} particles, got {n}"
         )
     check_real("vmax_frac", vmax_frac, 0, 1, lo_open=True, or_none=True)
-    coef_kw = dict(w=w, c1=c1, c2=c2, w_max=w_max, w_min=w_min)
+    coef_kw = dict(w=w, c1=c1, c2=c2, w_max=w_max, w_min=w_min, eps=eps)
     coefficients(schedule, 1, max_iter, **coef_kw)  # validate the schedule options up front
     tracker, rng, X = start_run(
         b, n, "n_particles", init_positions, seed,

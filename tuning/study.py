@@ -24,14 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from firmware.registry import BUILTIN_CONTROLLERS, Firmware, controller_names
-from hil.loop import COST_KINDS, COST_UNITS, Trace, simulate
+from firmware.registry import Firmware, controller_names
+from hil.loop import CONTOUR_SAMPLE_TICKS, COST_KINDS, COST_UNITS, EarlyStop, Trace, contour_error, simulate
 from hil.system import load_system
 from plant.armfile import ArmModel
 from plant.robot import PlantParams
 from tuning import report
 from tuning.tune import firmware_for, payload_of, search_bounds, with_payload
 
+#: The 2-DOF study's controllers (the built-in ones it compares; the peer studies' are named in their files).
+STUDY_CONTROLLERS = ("pid", "flic", "smc")
 #: The study's tip payloads (kg).
 STUDY_PAYLOADS_KG = (0.0, 0.1, 0.2, 0.3)
 #: Columns of ``results.csv`` and keys of each ``--json`` row, in order.
@@ -42,6 +44,14 @@ RESULT_COLUMNS = ("controller", "arith", "payload_kg", "mrse_deg", "mae_deg", "r
 #: peer study's figures, in metres; z is 0 for a planar arm).
 EXTRA_METRICS = (*(f"max_abs_err_j{j}_deg" for j in range(3, 7)), "rmse_x_m", "rmse_y_m", "rmse_z_m",
                  "rmse_total_m")
+#: The position-domain peer study's figures (reference/peer-3r-position-domain.md section 7): the contour
+#: error e_c of the true tip at the 100 Hz samples of the contour costs (hil.loop), as its mean |e_c| (the
+#: reference's most plausible reading of "the contour error"), max |e_c| and RMS, in metres; and per joint the
+#: time average of the applied (saturated) torque's magnitude over every period, N m. NaN on a task without a
+#: contour, and for joints the arm does not have.
+CONTOUR_METRICS = ("contour_error_m", "contour_error_max_m", "contour_error_rms_m",
+                   *(f"mean_torque_j{j}_nm" for j in range(1, 7)))
+EXTRA_METRICS = (*EXTRA_METRICS, *CONTOUR_METRICS)
 #: The metrics of a run (the figures of ``results.csv``), what a study file's ``metrics`` may name.
 METRICS = RESULT_COLUMNS[3:-1] + EXTRA_METRICS
 ARITH_CHOICES = ("fixed", "float", "both")
@@ -99,6 +109,7 @@ class Case:
     stem: str
     gain_set: GainSet | None = field(default=None, compare=False)  # names are unique: hash by them
     optimizer: str = field(default="", compare=False)  # the tuned case's optimiser
+    cost: str = field(default="", compare=False)  # the tuned case's cost, when the study tunes on several
 
 
 @dataclass(frozen=True)
@@ -146,9 +157,19 @@ class StudySettings:
         key that names an optimiser holds a table of that optimiser's own options.
     gain_bounds : dict
         ``{gain name: (lo, hi)}`` search bounds of every joint's gain, within the controller's own.
+    costs : tuple of str
+        Several tuning costs, each tuning every optimiser and controller (a case per triple,
+        ``<optimizer>-<cost>-<controller>``); empty: ``(cost,)``.
+    task_params : dict
+        The arm file's task with these parameters instead of its own (an N-joint arm:
+        :func:`hil.system.load_system`), e.g. another contour on the same arm.
+    max_error_rad, max_saturated_s : float
+        The early stop of every run (:class:`hil.loop.EarlyStop`): a joint error beyond ``max_error_rad``
+        or an output saturated for ``max_saturated_s`` stops the run (a tuning evaluation gets the penalty
+        cost; a reported run has no figures).
     """
 
-    controllers: tuple[str, ...] = BUILTIN_CONTROLLERS  # the study compares its three
+    controllers: tuple[str, ...] = STUDY_CONTROLLERS
     arith: str = "fixed"
     payloads_kg: tuple[float, ...] = STUDY_PAYLOADS_KG
     particles: int = 30
@@ -167,6 +188,10 @@ class StudySettings:
     optimizer_options: dict[str, Any] = field(default_factory=dict)
     optimizers: tuple[str, ...] = ()
     gain_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    costs: tuple[str, ...] = ()
+    task_params: dict[str, Any] = field(default_factory=dict)
+    max_error_rad: float = 0.5
+    max_saturated_s: float = 2.0
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in controller_names()]
@@ -177,8 +202,12 @@ class StudySettings:
             raise ValueError(f"arith = {self.arith!r} is not one of {list(ARITH_CHOICES)}")
         if not self.payloads_kg or not all(math.isfinite(m) and 0.0 <= m <= 1.0 for m in self.payloads_kg):
             raise ValueError(f"payloads_kg = {list(self.payloads_kg)!r}: each must be in [0, 1] kg")
-        if self.cost not in COST_KINDS:
-            raise ValueError(f"cost = {self.cost!r} is not one of {list(COST_KINDS)}")
+        for cost in (self.cost, *self.costs):
+            if cost not in COST_KINDS:
+                raise ValueError(f"cost = {cost!r} is not one of {list(COST_KINDS)}")
+        if len(set(self.costs)) != len(self.costs):
+            raise ValueError(f"costs = {list(self.costs)!r}: a cost appears twice")
+        self.early_stop  # noqa: B018 - EarlyStop's own check of max_error_rad and max_saturated_s
         if not (isinstance(self.perturb, int) and 0 <= self.perturb <= 1000):
             raise ValueError(f"perturb = {self.perturb!r}: must be an integer in [0, 1000]")
         from firmware.registry import controller_options
@@ -223,7 +252,12 @@ class StudySettings:
         several = len(self.ariths) > 1
         out = []
         for arith in self.ariths:
-            if not self.evaluate_only:
+            if not self.evaluate_only and self.costs:  # several costs: a case per optimiser, cost, controller
+                out += [Case(f"{opt}-{cost}-{c}" + (f"-{arith}" if several else ""),
+                             f"{opt.upper()}-{cost.upper()}-{c.upper()}", c, arith,
+                             f"{opt}_{cost}_{c}_{arith}", optimizer=opt, cost=cost)
+                        for opt in self.tuners for cost in self.costs for c in self.controllers]
+            elif not self.evaluate_only:
                 many = len(self.tuners) > 1
                 out += [Case(f"{opt}-{c}" + (f"-{arith}" if several else ""),
                              f"{opt.upper()}-{c.upper()}" if many else c.upper(), c, arith,
@@ -234,6 +268,11 @@ class StudySettings:
                     name = g.name + (f"-{arith}" if several and g.arith is None else "")
                     out.append(Case(name, name, g.controller, arith, name, g))
         return out
+
+    @property
+    def early_stop(self) -> EarlyStop:
+        """The early stop of every run (ValueError naming a bad bound)."""
+        return EarlyStop(max_error_rad=self.max_error_rad, max_saturated_s=self.max_saturated_s)
 
     @property
     def tuners(self) -> tuple[str, ...]:
@@ -280,9 +319,17 @@ def gains_file_name(controller: str, arith: str) -> str:
     return f"gains_{controller}_{arith}.toml"
 
 
-def result_row(trace: Trace, plant_params: PlantParams | ArmModel, case: str = "") -> dict[str, Any]:
+def contour_errors(trace: Trace, plant_params: PlantParams | ArmModel, contour: np.ndarray) -> np.ndarray:
+    """The contour error e_c [m] of the true tip at the contour costs' 100 Hz samples (:mod:`hil.loop`)."""
+    tip = report.end_effector(trace.q_true[::CONTOUR_SAMPLE_TICKS], report.arm_of(plant_params))
+    return np.array([contour_error(contour, float(x), float(y)) for x, y in tip[:, :2]])
+
+
+def result_row(trace: Trace, plant_params: PlantParams | ArmModel, case: str = "",
+               contour: np.ndarray | None = None) -> dict[str, Any]:
     """One ``results.csv`` row of a run (metrics of the measured angles, the tip's per-axis RMSE of the true
-    ones; NaN for a run stopped early, and for the errors of joints the arm does not have)."""
+    ones, the contour error when ``contour`` is given (:func:`hil.loop.contour_for`); NaN for a run stopped
+    early, and for the errors of joints the arm does not have)."""
     m = report.trace_metrics(trace, plant_params)
     done = trace.stop_reason == "completed"
     value = (lambda x: float(x)) if done else (lambda x: math.nan)  # noqa: E731 - a stopped run has no figures
@@ -298,7 +345,22 @@ def result_row(trace: Trace, plant_params: PlantParams | ArmModel, case: str = "
         "chattering_v": value(np.mean(m.chattering_v)), "case": case,
         "rmse_x_m": value(axis_rmse[0]), "rmse_y_m": value(axis_rmse[1]), "rmse_z_m": value(axis_rmse[2]),
         "rmse_total_m": value(sum(axis_rmse)),
+        **_contour_figures(trace, plant_params, contour, value),
     }
+
+
+def _contour_figures(trace: Trace, plant_params: PlantParams | ArmModel, contour: np.ndarray | None,
+                     value: Callable[[float], float]) -> dict[str, float]:
+    """:data:`CONTOUR_METRICS` of a run."""
+    n = trace.q_des.shape[1]
+    torques = np.mean(np.abs(trace.volts), axis=0) if len(trace.t) else np.full(n, math.nan)
+    out = {f"mean_torque_j{j + 1}_nm": value(torques[j]) if j < n else math.nan for j in range(6)}
+    if contour is None or contour.size == 0 or not len(trace.t):
+        return {"contour_error_m": math.nan, "contour_error_max_m": math.nan, "contour_error_rms_m": math.nan,
+                **out}
+    a = np.abs(contour_errors(trace, plant_params, contour))
+    return {"contour_error_m": value(a.mean()), "contour_error_max_m": value(a.max()),
+            "contour_error_rms_m": value(np.sqrt(np.mean(a * a))), **out}
 
 
 def result_columns(settings: StudySettings) -> tuple[str, ...]:
@@ -328,7 +390,7 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
     overrides = options_for(controller, s.options)
     if case.gain_set is not None:
         g = case.gain_set
-        fw = firmware_for(controller, arith, plant, {**overrides, **g.options})
+        fw = firmware_for(controller, arith, plant, {**overrides, **g.options}, s.task_params or None)
         values = g.values(fw)
         fw.encode_gains(values)  # a gain outside its range is named here, before any run
         progress(f"{case.name}: gains as given ({g.source or 'the study file'})")
@@ -339,7 +401,7 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
             raise ValueError(f"gains_dir: {path} is missing (expected one file per controller and arith)")
         from tuning.gainsfile import read_gains
 
-        system = load_system(plant.source) if isinstance(plant, ArmModel) else None
+        system = load_system(plant.source, s.task_params or None) if isinstance(plant, ArmModel) else None
         fw, values = load_firmware_gains(path, controller, arith, overrides, system)
         progress(f"{controller}/{arith}: gains from {path}")
         return TunedGains(fw, values, {**read_gains(path).meta, "source": str(path)})
@@ -348,10 +410,13 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
     from tuning.tune import provenance, tune
 
     t0 = time.perf_counter()
+    cost = case.cost or s.cost
     tr = tune(controller, arith, case.optimizer, s.particles, s.iterations, s.seed, 0.0, s.seconds,
-              cost=s.cost,
+              cost=cost,
               firmware_options=overrides, plant_params=with_payload(plant, 0.0),  # tuned at no load
-              gain_bounds=_bounds_for(s, controller), **s.options_of(case.optimizer))
+              gain_bounds=_bounds_for(s, controller), task_params=s.task_params or None,
+              early_stop=None if s.early_stop == EarlyStop() else s.early_stop,
+              **s.options_of(case.optimizer))
     fw = tr.fw
     meta = provenance(tr, version("dsptwin"))
     meta["start_cost"] = tr.start_cost
@@ -359,7 +424,7 @@ def _obtain_gains(s: StudySettings, case: Case, plant: PlantParams | ArmModel,
     lo, hi = search_bounds(fw, s.gain_bounds or None)  # the box the optimiser searched
     span = np.where(hi > lo, hi - lo, 1.0)
     meta["position_in_bounds"] = [float(v) for v in (tr.result.best_x - lo) / span]
-    progress(f"{case.name}: tuned, {s.cost} {tr.result.best_cost:.5g} {COST_UNITS[s.cost]} "
+    progress(f"{case.name}: tuned, {cost} {tr.result.best_cost:.5g} {COST_UNITS[cost]} "
              f"(start {tr.start_cost:.5g}) in {meta['wall_s']:.0f} s")
     return TunedGains(fw, tr.result.best_x.copy(), meta)
 
@@ -399,11 +464,21 @@ def run_study(settings: StudySettings, plant: PlantParams | ArmModel | None = No
         gains[case] = tg
         for m in settings.payloads_kg:
             pp = with_payload(base, m)
-            trace = simulate(tg.fw, tg.values, pp, settings.seconds)
+            trace = simulate(tg.fw, tg.values, pp, settings.seconds, settings.early_stop)
             traces[(case.name, m)] = trace
-            rows.append(result_row(trace, pp, case.name))
+            rows.append(result_row(trace, pp, case.name, _contour_of(tg.fw)))
     perturb_rows = _perturbed(settings, base, gains, ranges, say) if settings.perturb else []
     return StudyResult(settings, gains, rows, traces, base, perturb_rows, time.perf_counter() - t0)
+
+
+def _contour_of(fw: Firmware) -> np.ndarray | None:
+    """The contour of ``fw``'s task (:func:`hil.loop.contour_for`), None for a task without one."""
+    from hil.loop import contour_for
+
+    try:
+        return contour_for(fw, "ise")
+    except ValueError:
+        return None
 
 
 def _bounds_for(s: StudySettings, controller: str) -> dict[str, tuple[float, float]] | None:
@@ -425,7 +500,7 @@ def _check_runnable(s: StudySettings, base: PlantParams | ArmModel) -> None:
         own = case.gain_set.options if case.gain_set else {}
         options = {**options_for(case.controller, s.options), **own}
         try:
-            fw = firmware_for(case.controller, case.arith, base, options)
+            fw = firmware_for(case.controller, case.arith, base, options, s.task_params or None)
             if case.gain_set is None:
                 search_bounds(fw, _bounds_for(s, case.controller))
         except ValueError as exc:
@@ -493,11 +568,20 @@ TABLES = (("mrse_deg", "MRSE [deg]", "{:.4f}"), ("mae_deg", "MAE [deg]", "{:.4f}
           ("chattering_v", "chattering, mean |du| [V]", "{:.4f}"))
 
 
+_CONTOUR_TITLES = {"contour_error_m": "contour error, mean |e_c| [m]",
+                   "contour_error_max_m": "contour error, max |e_c| [m]",
+                   "contour_error_rms_m": "contour error, RMS [m]"}
+
+
 def _extra_title(metric: str) -> str:
     """A table title for one of :data:`EXTRA_METRICS`."""
     if metric.startswith("max_abs_err_j"):
         j = metric[len("max_abs_err_j"):].split("_")[0]
         return f"max |e{j}| [deg]"
+    if metric in _CONTOUR_TITLES:
+        return _CONTOUR_TITLES[metric]
+    if metric.startswith("mean_torque_j"):
+        return f"mean |tau{metric[len('mean_torque_j'):].split('_')[0]}| [N m]"
     axis = metric[len("rmse_"):-len("_m")]
     return f"tip RMSE, {axis} [m]" if axis != "total" else "tip RMSE, x + y + z [m]"
 
@@ -642,12 +726,12 @@ def plot_error_vs_payload(path: Path, result: StudyResult, arith: str) -> None:
     _finish(fig, axs[0], path, f"Tracking error vs payload ({arith})")
 
 
-def conditions(plant: PlantParams | ArmModel) -> list[str]:
+def conditions(plant: PlantParams | ArmModel, task_params: dict[str, Any] | None = None) -> list[str]:
     """The plant conditions in force, one line each (for the report)."""
     from firmware import peripherals
 
     if isinstance(plant, ArmModel):
-        system = load_system(plant.source)
+        system = load_system(plant.source, task_params or None)
         io = peripherals.board_io(system.board)
         lines = [f"- arm file `{plant.source}` ({plant.name}, {plant.n_joints} joints, {plant.kind}); task "
                  f"{system.task.name}: {system.task.summary}"]
@@ -687,6 +771,8 @@ def _gains_key(case: Case) -> str:
     if case.gain_set is not None:
         return case.name
     tuned = f"{case.controller}/{case.arith}"
+    if case.cost:
+        return f"{case.optimizer}/{case.cost}/{tuned}"
     return tuned if case.stem == f"{case.controller}_{case.arith}" else f"{case.optimizer}/{tuned}"
 
 
@@ -747,9 +833,10 @@ def _limit_table(result: StudyResult) -> str:
     return _render("Periods at the driver current limit (motor 1 / motor 2 / ...)", head, body, True)
 
 
-def _task_words(plant: PlantParams | ArmModel, seconds: float) -> str:
+def _task_words(plant: PlantParams | ArmModel, seconds: float,
+                task_params: dict[str, Any] | None = None) -> str:
     if isinstance(plant, ArmModel):
-        return f"{seconds:g} s of the task {load_system(plant.source).task.summary}"
+        return f"{seconds:g} s of the task {load_system(plant.source, task_params or None).task.summary}"
     return f"the {seconds:g} s circle task"
 
 
@@ -761,20 +848,21 @@ def report_md(result: StudyResult, figures: Sequence[str], version: str) -> str:
     elif s.gains_dir:
         how = f"gains read from `{s.gains_dir}`"
     else:
+        costs = " / ".join(c.upper() for c in (s.costs or (s.cost,)))
         how = (f"each controller tuned by {' and by '.join(t.upper() for t in s.tuners)} ({s.particles} "
-               f"particles x {s.iterations} iterations, seed {s.seed}, cost {s.cost.upper()}) at no load")
+               f"particles x {s.iterations} iterations, seed {s.seed}, cost {costs}) at no load")
     if s.gain_sets and not s.evaluate_only:
         how += ", with the named gain sets run as given beside them"
     lines = [
         f"# {s.title}", "",
         f"dsptwin {version}; {how}; then run unchanged at "
         + ", ".join(f"{1000 * m:.0f} g" for m in s.payloads_kg)
-        + f" on {_task_words(result.plant, s.seconds)} (arith: {s.arith}). "
+        + f" on {_task_words(result.plant, s.seconds, s.task_params)} (arith: {s.arith}). "
         f"Wall time {result.wall_s:.0f} s.", "",
         "Errors are the desired joint angles minus the angles the firmware measures at its encoders "
         "(the study's definition); the end-effector RMSE is of the true tip. Chattering is the mean "
         "|u(k) - u(k-1)| of the motor voltages, averaged over both motors.", "",
-        "## Conditions in force", "", *conditions(result.plant), "",
+        "## Conditions in force", "", *conditions(result.plant, s.task_params), "",
         "## Gains", "",
     ]
     for c, tg in result.gains.items():

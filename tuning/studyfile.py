@@ -14,13 +14,17 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
     payloads_kg = [0.0, 0.1, 0.2, 0.3]     # every case runs at each
     perturb = 0                            # perturbed plants of the robustness evaluation
     metrics = ["mrse_deg", "mae_deg"]      # what metrics.csv reports (tuning.study.METRICS)
+    task_params = { contour = "circle" }   # the arm's task with these parameters instead of the arm
+                                           # file's [firmware.task_params] (all of them)
+    max_error_rad = 0.5                    # the early stop of every run (hil.loop.EarlyStop)
+    max_saturated_s = 2.0
 
     [tune]                                 # how the controllers are tuned
     optimizer = "pso"
     particles = 30
     iterations = 100
     seed = 1
-    cost = "mrse"
+    cost = "mrse"                          # or a list: a tuned case per optimiser, cost and controller
 
     [options]                              # controller options, for each controller that has them
     phi = 0.5
@@ -123,9 +127,10 @@ def _task(v: Any) -> str:
 SCHEMA: dict[str, dict[str, Callable[[Any], Any]]] = {
     "study": {"name": _text, "title": _text, "reference": _text, "arm": _text, "task": _task,
               "seconds": _number, "controllers": _texts, "arith": _text, "payloads_kg": _numbers,
-              "perturb": _integer, "metrics": _texts},
+              "perturb": _integer, "metrics": _texts, "task_params": _table, "max_error_rad": _number,
+              "max_saturated_s": _number},
     "tune": {"optimizer": _text_or_texts, "particles": _integer, "iterations": _integer, "seed": _integer,
-             "cost": _text, "optimizer_options": _table, "bounds": _bounds},
+             "cost": _text_or_texts, "optimizer_options": _table, "bounds": _bounds},
 }
 _GAIN_SET_KEYS = ("name", "controller", "arith", "source", "gains", "options")
 
@@ -266,6 +271,8 @@ def load_study(path: str | Path = DEFAULT_STUDY, overrides: Sequence[str] = (),
     task = values.pop("task", None)
     if isinstance(values.get("optimizer"), tuple):  # several: one tuned case per optimiser and controller
         values["optimizers"] = values.pop("optimizer")
+    if isinstance(values.get("cost"), tuple):  # several: one tuned case per optimiser, cost and controller
+        values["costs"] = values.pop("cost")
     if "bounds" in values:
         values["gain_bounds"] = values.pop("bounds")
     if "payloads_kg" in values:
@@ -280,7 +287,8 @@ def load_study(path: str | Path = DEFAULT_STUDY, overrides: Sequence[str] = (),
     if task is not None:
         from hil.system import default_system, load_system
 
-        runs = (default_system() if arm_path is None else load_system(arm_path)).task.name
+        tp = study.task_params or None
+        runs = (default_system() if arm_path is None else load_system(arm_path, tp)).task.name
         if task != runs:
             raise ValueError(f"{label}: [study] task = {task!r}, but its arm runs {runs!r} (the arm file's "
                              "[firmware] task)")

@@ -148,11 +148,15 @@ def _bounds_setting(gain_bounds: dict[str, tuple[float, float]] | None) -> dict[
 
 
 def firmware_for(controller: str, arith: str, plant_params: PlantParams | ArmModel | None,
-                 options: dict[str, Any] | None = None) -> Firmware:
+                 options: dict[str, Any] | None = None,
+                 task_params: dict[str, Any] | None = None) -> Firmware:
     """The firmware image for the plant: the study's board and task for the 2-DOF plant, the arm file's
-    ``[firmware]`` task and board (:mod:`hil.system`) for an N-joint arm."""
+    ``[firmware]`` task and board (:mod:`hil.system`) for an N-joint arm, with ``task_params`` in place of
+    the arm file's task parameters when given (:func:`hil.system.load_system`)."""
     if isinstance(plant_params, ArmModel):
-        return load_system(plant_params.source).firmware(controller, arith, **(options or {}))
+        return load_system(plant_params.source, task_params).firmware(controller, arith, **(options or {}))
+    if task_params:
+        raise ValueError("task_params: the study's 2-DOF plant runs its built-in task (no parameters)")
     return make_firmware(controller, arith, **(options or {}))
 
 
@@ -459,6 +463,7 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
          firmware_options: dict[str, Any] | None = None, resume: TuneState | None = None,
          payloads: Sequence[float] | None = None, aggregate: str = "mean", perturb: int = 0,
          perturb_seed: int = 0, gain_bounds: dict[str, tuple[float, float]] | None = None,
+         task_params: dict[str, Any] | None = None, early_stop: EarlyStop | None = None,
          **optimizer_options: Any) -> TuneResult:
     """Tune the gains of one controller on the study's task.
 
@@ -511,6 +516,11 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     gain_bounds : dict, optional
         ``{gain name: (lo, hi)}``: narrower search bounds for that gain of every joint (e.g. a reference's
         ``kp = (0, 250)``), each within the controller's own range.
+    task_params : dict, optional
+        The arm file's task with these parameters instead of its own (an N-joint arm: a study running
+        another contour on the same arm, :func:`hil.system.load_system`).
+    early_stop : EarlyStop, optional
+        When an evaluation stops with the penalty cost (default :class:`hil.loop.EarlyStop` ()).
     **optimizer_options
         Passed to the optimiser.
 
@@ -534,7 +544,7 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         raise ValueError(f"aggregate = {aggregate!r} is not one of {list(AGGREGATES)}")
     if plant_params is None:
         plant_params = PlantParams.default(payload_kg=payload_kg)
-    fw = firmware_for(controller, arith, plant_params, firmware_options)
+    fw = firmware_for(controller, arith, plant_params, firmware_options, task_params)
     robust = {"payloads": None if payloads is None else [float(m) for m in payloads], "aggregate": aggregate,
               "perturb": perturb, "perturb_seed": perturb_seed}
     robust = robust if any(robust[k] != v for k, v in ROBUST_SETTINGS.items()) else {}
@@ -554,15 +564,15 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
         "screen": bool(screen), "cost": cost, "firmware_options": fw.options, "start_gains": start,
         "plant": plant_settings(plant_params),
         "optimizer_options": {k: v for k, v in optimizer_options.items() if k not in _SPREAD_OPTIONS},
-    } | robust | _bounds_setting(gain_bounds))  # fmt: skip
+    } | robust | _bounds_setting(gain_bounds) | _task_setting(task_params, early_stop))  # fmt: skip
     if resume is None:
         loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, scenarios=plants,
-                             aggregate=aggregate)
+                             aggregate=aggregate, early_stop=early_stop or EarlyStop())
         start_cost = float(loop_cost(start[None, :])[0])
     else:
         resume.check(settings)
         loop_cost = LoopCost(fw, plant_params, seconds, screen, cost=cost, counts=resume.counts,
-                             scenarios=plants, aggregate=aggregate)
+                             scenarios=plants, aggregate=aggregate, early_stop=early_stop or EarlyStop())
         start_cost = resume.start_cost
     size_key = "n_particles" if optimizer == "pso" else "population"
     # The starting gains are one member of the initial population: the result is never worse than them.
@@ -590,6 +600,17 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
                  "counts": list(counts), "optimizer": r.state}
         raise TuneInterrupted(outcome(r, counts, state)) from None
     return outcome(result, loop_cost.counts)
+
+
+def _task_setting(task_params: dict[str, Any] | None, early_stop: EarlyStop | None) -> dict[str, Any]:
+    """The saved settings of a tune's own task parameters and early stop (named only when given, so that
+    earlier saved tunes still resume)."""
+    out: dict[str, Any] = {}
+    if task_params:
+        out["task_params"] = _plain(dict(task_params))
+    if early_stop is not None and early_stop != EarlyStop():
+        out["early_stop"] = dataclasses.asdict(early_stop)
+    return out
 
 
 def load_state(out_dir: str | os.PathLike[str]) -> TuneState:

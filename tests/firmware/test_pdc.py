@@ -52,7 +52,7 @@ CASES = [("line", "fixed"), ("line", "float"), ("circle", "fixed"), ("circle", "
 def test_isr_with_pdc_bit_exact_over_the_whole_task(clib_for, isr_traces, contour, arith_name) -> None:
     """The whole task and 300 ticks beyond, through a watchdog outage, a range fault and fault clears, with
     the gains of the published DE-ISE line set and the option defaults: the C ISR is the Python ISR."""
-    fw = SYSTEMS[contour].firmware("pdc", arith_name, rate_ticks=4 if arith_name == "fixed" else 10)
+    fw = SYSTEMS[contour].firmware("pdc", arith_name, rate_ticks=4.0 if arith_name == "fixed" else 1.0)
     lib = clib_for(fw)
     gains = fw.encode_gains(np.array([100.0, 100.0, 100.0, 4885.0, 10000.0, 10000.0, 155.0, 385.0, 9783.0]))
     qposcnt, rx = isr_traces.count_trace(fw, seed=5, n_ticks=fw.task.n_ticks + 300, outage_at=200,

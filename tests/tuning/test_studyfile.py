@@ -86,7 +86,7 @@ def test_set_changes_one_entry_and_wins_over_the_file(tmp_path) -> None:
     ("", ["study.controllers=['pdi']"], r"controllers = \['pdi'\]: each must be one of"),
     ("", ["study.metrics=['mrse']"], r"metrics = \['mrse'\]: each must be one of"),
     ("", ["study.task='helix'"],
-     r"task = 'helix': must be one of \['prm2dof-circle', 'dh3-helix', 'joint-quintic'\]"),
+     r"task = 'helix': must be one of \['prm2dof-circle', 'dh3-helix', 'joint-quintic', 'planar3r-contour'"),
     ("", ["study.task='dh3-helix'"], r"task = 'dh3-helix', but its arm runs 'prm2dof-circle'"),
     ("[[gain_set]]\nname = \"bad\"\ncontroller = \"pid\"\ngains = { kp1 = 1.0 }\n", [],
      r"gain set 'bad': pid has the gains .* missing \['ki1'"),
