@@ -40,8 +40,9 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
 Every key but ``name`` is optional and defaults to the 2-DOF study's value. ``--set TABLE.KEY=VALUE``
 (:func:`apply_override`) changes one entry for a run, the value read as a TOML value (``tune.particles=10``,
 ``study.payloads_kg=[0, 0.3]``, ``options.feedforward=false``; a bare word is a string:
-``study.arith=both``). Bad input is a ValueError naming the file, the table and key, the value and what
-is allowed; an unknown key gets a did-you-mean.
+``study.arith=both``; a dotted key reaches into a sub-table: ``tune.optimizer_options.pso.draws=dimension``).
+Bad input is a ValueError naming the file, the table and key, the value and what is allowed; an unknown key
+gets a did-you-mean.
 """
 
 from __future__ import annotations
@@ -182,7 +183,13 @@ def apply_override(doc: dict[str, Any], text: str, label: str = "--set") -> None
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()  # a bare word: a string
-    doc.setdefault(table, {})[name.strip()] = parsed
+    *path, leaf = name.strip().split(".")  # a dotted key reaches into a sub-table (optimizer_options.pso.w)
+    node = doc.setdefault(table, {})
+    for part in path:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ValueError(f"{label} {text!r}: {table}.{'.'.join(path)} is not a table")
+    node[leaf] = parsed
 
 
 def _gain_set(where: str, raw: Any) -> GainSet:

@@ -34,6 +34,17 @@ def test_the_cases_are_the_papers(contour) -> None:
         == {"epsilon": 0.1, "bumpless": False, "rate_ticks": 1}
 
 
+def test_the_assumptions_switch_from_the_command_line() -> None:
+    sets = ["tune.optimizer_options.pso.draws=dimension", "tune.optimizer_options.pso.eps=0.05",
+            "options.rate_ticks=10"]
+    s = load_study(STUDIES["linear"], sets).settings
+    pso = s.options_of("pso")
+    assert pso["draws"] == "dimension" and pso["eps"] == 0.05 and pso["c2"] == 1.0  # the rest kept
+    assert s.options_of("de")["boundary"] == "clip" and s.options["rate_ticks"] == 10
+    with pytest.raises(ValueError, match="is not a table"):
+        load_study(STUDIES["linear"], ["tune.optimizer_options.pso.draws.x=1"])
+
+
 def test_published_gains_are_tables_6_and_7_in_joint_major_order() -> None:
     line = {g.name: g for g in load_study(STUDIES["linear"]).settings.gain_sets}
     circle = {g.name: g for g in load_study(STUDIES["circular"]).settings.gain_sets}

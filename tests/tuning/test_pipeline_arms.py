@@ -4,7 +4,8 @@ slow: CI runs them with ``-m slow``).
 
 ``arms/dh3dof.toml`` is the 3-DOF PID peer study's D-H arm (PMDC motors through 119:1 gears, its helical
 loop); ``arms/planar3r.toml`` the position-domain peer study's planar arm in the vertical plane
-(torque-driven joints, a joint-space quintic meanwhile).
+(torque-driven joints, the line contour), run with a PID per joint and with its own position-domain PID
+(``pdc``, tuned on the contour cost ISE).
 """
 
 import json
@@ -50,6 +51,39 @@ def test_simulate_tune_export_hil_on_a_three_joint_arm(arm: str, tmp_path: Path,
 
     assert main(["hil", "--seconds", "0.4", "--gains", str(gains_file), "--interface", "virtual",
                  "--channel", f"pipeline-{arm}", *common]) == 0
+    hil = json.loads(capsys.readouterr().out)
+    direct = simulate(fw, gains, system.arm, seconds=0.4)
+    assert hil["stop_reason"] == "completed"
+    assert hil["mrse_deg"] == pytest.approx(float(np.degrees(np.hypot.reduce(direct.error, axis=1)).mean()),
+                                            rel=1e-12)
+
+
+def test_simulate_tune_export_hil_with_the_position_domain_pid(tmp_path: Path, capsys) -> None:
+    plant = str(ARMS_DIR / "planar3r.toml")
+    common = ["--plant", plant, "--controller", "pdc", "--json"]
+
+    assert main(["simulate", "--seconds", "1.0", *common]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert sim["stop_reason"] == "completed" and len(sim["max_abs_err_deg"]) == 3
+
+    out = tmp_path / "tune"
+    assert main(["tune", "--seconds", "0.5", "--particles", "4", "--iterations", "2", "--cost", "ise",
+                 "--quiet", "--out", str(out), *common]) == 0
+    tuned = json.loads(capsys.readouterr().out)
+    assert tuned["best_cost"] <= tuned["start_cost"] < 1e-3 and len(tuned["best_gains"]) == 9  # m^2 s
+    gains_file = out / "gains.toml"
+
+    header = tmp_path / "c" / "gains_pdc_fixed.h"
+    header.parent.mkdir()
+    assert main(["export-header", "--gains", str(gains_file), "--plant", plant, "--out", str(header)]) == 0
+    capsys.readouterr()
+    system = load_system(plant)
+    fw, gains = load_firmware_gains(gains_file, None, None, None, system)
+    assert fw.controller == "pdc" and fw.n_joints == 3
+    assert_header_runs_bit_exact(header.parent, fw, gains, header, plant=system.arm)
+
+    assert main(["hil", "--seconds", "0.4", "--gains", str(gains_file), "--interface", "virtual",
+                 "--channel", "pipeline-pdc", "--plant", plant, "--json"]) == 0
     hil = json.loads(capsys.readouterr().out)
     direct = simulate(fw, gains, system.arm, seconds=0.4)
     assert hil["stop_reason"] == "completed"
