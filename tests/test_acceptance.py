@@ -11,13 +11,17 @@ import numpy as np
 import pytest
 
 from firmware import make_firmware
-from firmware.registry import BUILTIN_CONTROLLERS
+from firmware.registry import BUILTIN_CONTROLLERS, get_spec
 from hil.canrun import run_can
 from hil.loop import simulate
 from plant.robot import PlantParams
 from tuning.tune import tune
 
 pytestmark = pytest.mark.slow
+
+#: The built-in controllers the study's 2-DOF task can run (a controller that calls task hooks needs a task
+#: that has them: the peer systems' own, tested on their arms).
+TWO_DOF_CONTROLLERS = tuple(c for c in BUILTIN_CONTROLLERS if not get_spec(c).task_hooks)
 
 #: Untuned gains (soft, no integral to speak of): the start PSO must improve on.
 UNTUNED_PID = np.array([150.0, 300.0, 2.0, 150.0, 300.0, 2.0])
@@ -33,7 +37,7 @@ def test_pso_tuned_fixed_point_pid_meets_the_target() -> None:
 
 
 @pytest.mark.parametrize("arith", ["fixed", "float"])
-@pytest.mark.parametrize("controller", BUILTIN_CONTROLLERS)
+@pytest.mark.parametrize("controller", TWO_DOF_CONTROLLERS)
 @pytest.mark.parametrize("payload", [0.0, 0.3])
 def test_every_controller_completes_the_task(controller: str, arith: str, payload: float) -> None:
     fw = make_firmware(controller, arith)
