@@ -421,6 +421,10 @@ class TuneState:
         kwargs.update({k: s[k] for k in ROBUST_SETTINGS if k in s})
         if "gain_bounds" in s:
             kwargs["gain_bounds"] = {k: tuple(v) for k, v in s["gain_bounds"].items()}
+        if "task_params" in s:
+            kwargs["task_params"] = dict(s["task_params"])
+        if "early_stop" in s:
+            kwargs["early_stop"] = EarlyStop(**s["early_stop"])
         kwargs.update(s["optimizer_options"])
         return kwargs
 

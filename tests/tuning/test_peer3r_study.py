@@ -70,3 +70,32 @@ def test_a_tiny_study_tunes_every_optimiser_on_every_cost_and_reports_the_contou
     assert costs["de-ise-pdc"] == "ise" and costs["ga-msmae-pdc"] == "msmae"
     tuned = np.array([rows[f"{o}-ise-pdc"]["contour_error_m"] for o in ("de", "pso", "ga")])
     assert np.all(tuned < 0.05)
+
+
+def test_a_tune_on_another_contour_with_its_early_stop_resumes_to_the_same_result(tmp_path) -> None:
+    """tune() on the arm's circle (task_params) with the studies' early stop, interrupted after its second
+    iteration and resumed: the uninterrupted run's result, and the saved settings name both."""
+    from hil.loop import EarlyStop
+    from hil.system import load_system
+    from tuning.tune import TuneInterrupted, load_state, resume_tune, tune, write_tune_outputs
+
+    arm = load_system(ROOT / "arms" / "planar3r.toml").arm
+    circle = load_study(STUDIES["circular"]).settings.task_params
+    kw = dict(controller="pdc", arith="fixed", optimizer="pso", particles=4, iterations=4, seed=2,
+              seconds=0.3, cost="iae", plant_params=arm, task_params=circle,
+              early_stop=EarlyStop(3.0, 100.0), schedule="alpha-linear", c1=0.5, c2=1.0, boundary="clip")
+    whole = tune(**kw)
+    assert whole.fw.task.n_ticks == 8000  # the circle, not the arm file's line
+
+    def stop(p) -> None:
+        if p.iteration == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(TuneInterrupted) as exc:
+        tune(**kw, callback=stop)
+    write_tune_outputs(tmp_path / "run", exc.value.result, "test")
+    saved = load_state(tmp_path / "run").settings
+    assert saved["task_params"]["contour"] == "circle" and saved["early_stop"]["max_error_rad"] == 3.0
+    resumed = resume_tune(tmp_path / "run")
+    assert resumed.result.best_x.tobytes() == whole.result.best_x.tobytes()
+    assert resumed.result.best_cost == whole.result.best_cost
