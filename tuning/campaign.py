@@ -244,6 +244,8 @@ KEYS: dict[str, Key] = {k.name: k for k in (
 )}
 #: The keys that are controller options (from the controllers' specs).
 OPTION_KEYS = tuple(k.name for k in _option_keys())
+#: The keys that are not controller options (those come and go with the registered controllers).
+_SETTING_KEYS = (frozenset(KEYS) - frozenset(OPTION_KEYS)) | {"plant_sha256"}
 
 #: The keys of the optional ``[campaign]`` table.
 CAMPAIGN_KEYS: dict[str, Key] = {k.name: k for k in (
@@ -452,8 +454,11 @@ class CampaignSpec:
 
 
 def job_id(settings: dict[str, Any]) -> str:
-    """16 hex digits identifying a job's settings (the plant file by ``plant_sha256``, not by its path)."""
-    keyed = {k: v for k, v in settings.items() if k != "plant" or settings.get("plant_sha256") is None}
+    """16 hex digits identifying a job's settings (the plant file by ``plant_sha256``, not by its path; the
+    controller options it leaves at the controller's default left out, so that registering a controller
+    with options of its own changes no job's id)."""
+    keyed = {k: v for k, v in settings.items() if (k != "plant" or settings.get("plant_sha256") is None)
+             and not (v is None and k not in _SETTING_KEYS)}
     text = json.dumps(keyed, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

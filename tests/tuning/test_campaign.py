@@ -84,7 +84,26 @@ def test_job_ids_are_stable_and_depend_only_on_the_settings() -> None:
     assert {j.id for j in a} == {j.id for j in b}  # the same jobs, whatever the order in the file
     c = _spec(TINY.replace("seconds = 0.5", "seconds = 0.6")).jobs()
     assert not {j.id for j in a} & {j.id for j in c}
-    assert a[0].id == "f9cfc6049f200c33"  # fixed across runs and machines (a hash of the settings)
+    assert a[0].id == "7bf0e29b5f6b9e4d"  # fixed across runs and machines (a hash of the settings)
+
+
+def test_job_ids_do_not_change_when_a_controller_with_new_options_is_registered() -> None:
+    import dataclasses
+
+    from firmware import pid, registry
+    from firmware.spec import Option
+    from tuning import campaign
+
+    before = [j.id for j in _spec(TINY).jobs()]
+    extra = dataclasses.replace(pid.SPEC, name="pidx", options=(*pid.SPEC.options, Option("zeta", 1.0, "a")))
+    registry.register_controller(extra)
+    try:
+        keys = tuple(k.name for k in campaign._option_keys())
+        assert "zeta" in keys
+        settings = {**_spec(TINY).jobs()[0].settings, "zeta": None}
+        assert campaign.job_id(settings) == before[0]
+    finally:
+        registry.unregister_controller("pidx")
 
 
 def test_a_plant_file_counts_by_content_not_by_path(tmp_path: Path) -> None:
