@@ -18,8 +18,8 @@ angles::
   slave PD while the master is slow) is not implemented.
 - ``rate_ticks`` = 1 by default: the rates are backward differences over one period (no filter, as the
   reference assumes); 10 differences over 10 ms, the paper's 100 Hz master sampling (Table 4), at the cost
-  of a 5 ms delay in the derivative, which with the published gains destabilises the circle (the studies'
-  files say how much). One quantisation step of a 3600-line encoder over one period is 0.44 rad/s.
+  of a 5 ms delay in the derivative, which with the published gains destabilises the circle
+  (docs/studies.md says how much). One quantisation step of a 3600-line encoder over one period is 0.44 rad/s.
 - Integrators store torque (N m, Q20): forward Euler (the torque of period k uses ``I_{k-1}``), clamped to the
   output limit and held while the output is saturated in the direction of ``e`` (as :mod:`firmware.pid`).
 - Bumpless start (the option ``bumpless``, section 2.5 item 4): the first call after a reset loads each

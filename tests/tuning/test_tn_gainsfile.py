@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware.registry import BUILTIN_CONTROLLERS
 from tuning.gainsfile import load_firmware_gains, load_gains, read_gains, save_gains
 from tuning.optimizer import Bounds
 
@@ -339,7 +340,7 @@ def test_an_explicit_other_arith_is_refused_saying_how_to_proceed(tmp_path):
 @pytest.mark.parametrize(
     "head, message",
     [('controller = "pdi"\narith = "fixed"\n',
-      "controller = 'pdi' is not known (did you mean 'pid'?); allowed: ['pid', 'flic', 'smc']"),
+      f"controller = 'pdi' is not known (did you mean 'pid'?); allowed: {list(BUILTIN_CONTROLLERS)}"),
      ('controller = "pid"\narith = "fixd"\n',
       "arith = 'fixd' is not known (did you mean 'fixed'?); allowed: ['fixed', 'float']")],
 )
