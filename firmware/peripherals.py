@@ -228,12 +228,15 @@ C_TASKS: dict[str, tuple[str, str]] = {
     "dh3-helix": ("task_helix_reference", "task_zero_feedforward"),
     "joint-quintic": ("task_quintic_reference", "task_zero_feedforward"),
     "setpoints": ("task_setpoint_reference", "task_zero_feedforward"),
+    "planar3r-contour": ("task_contour_reference", "task_zero_feedforward"),
 }
 #: The C twins of the tasks' own hooks (:attr:`firmware.tasks.Task.hooks`): task -> {hook: C function}; the
 #: board header names each as ``BOARD_TASK_HOOK_<HOOK>`` (a controller's C body calls it by that name). The
 #: hook ``inverse_dynamics`` of a task with a model (:func:`firmware.tasks.with_model`) is
 #: ``rnea_inverse_dynamics`` on the task's model block, and its feed-forward ``task_model_feedforward``.
-C_TASK_HOOKS: dict[str, dict[str, str]] = {}
+C_TASK_HOOKS: dict[str, dict[str, str]] = {
+    "planar3r-contour": {"position_reference": "task_contour_position_reference"},
+}
 #: The board header of the study's board and task, shipped in ``firmware/c`` (``board.h``'s default).
 DEFAULT_BOARD_HEADER = "board_prm2dof.h"
 
@@ -273,6 +276,12 @@ def _task_data_names(task) -> list[str]:
         names = list(tasks.HELIX_KEYS)
     elif task.name == "joint-quintic":
         names = ["seconds", *(f"home{j + 1}" for j in range(n)), *(f"goal{j + 1}" for j in range(n))]
+    elif task.name == "planar3r-contour":
+        from firmware import contour
+
+        n_tab = int(task.data[contour.C_NTAB])
+        names = [*contour.CONTOUR_KEYS, *(f"hold{j + 1}" for j in range(contour.N_JOINTS)),
+                 *(f"{what}[{i}]" for what in ("q2", "q3", "dq2", "dq3") for i in range(n_tab))]
     else:
         names = [f"data[{i}]" for i in range(own)]
     if task.model_offset >= 0:

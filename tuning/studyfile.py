@@ -14,13 +14,17 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
     payloads_kg = [0.0, 0.1, 0.2, 0.3]     # every case runs at each
     perturb = 0                            # perturbed plants of the robustness evaluation
     metrics = ["mrse_deg", "mae_deg"]      # what metrics.csv reports (tuning.study.METRICS)
+    task_params = { contour = "circle" }   # the arm's task with these parameters instead of the arm
+                                           # file's [firmware.task_params] (all of them)
+    max_error_rad = 0.5                    # the early stop of every run (hil.loop.EarlyStop)
+    max_saturated_s = 2.0
 
     [tune]                                 # how the controllers are tuned
     optimizer = "pso"
     particles = 30
     iterations = 100
     seed = 1
-    cost = "mrse"
+    cost = "mrse"                          # or a list: a tuned case per optimiser, cost and controller
     payload_kg = 0.0                       # the tip payload the controllers are tuned at
     tuned_by = { smc = ["pso"] }           # optional: the optimisers that tune a controller (default all)
     [tune.optimizer_options.pso]           # passed to that optimiser; "none" is None (vmax_frac = "none")
@@ -40,8 +44,9 @@ Format (``studies/prm2dof.toml`` is the 2-DOF study, the default of ``dsptwin st
 Every key but ``name`` is optional and defaults to the 2-DOF study's value. ``--set TABLE.KEY=VALUE``
 (:func:`apply_override`) changes one entry for a run, the value read as a TOML value (``tune.particles=10``,
 ``study.payloads_kg=[0, 0.3]``, ``options.feedforward=false``; a bare word is a string:
-``study.arith=both``). Bad input is a ValueError naming the file, the table and key, the value and what
-is allowed; an unknown key gets a did-you-mean.
+``study.arith=both``; a dotted key reaches into a sub-table: ``tune.optimizer_options.pso.draws=dimension``).
+Bad input is a ValueError naming the file, the table and key, the value and what is allowed; an unknown key
+gets a did-you-mean.
 """
 
 from __future__ import annotations
@@ -143,9 +148,10 @@ def _task(v: Any) -> str:
 SCHEMA: dict[str, dict[str, Callable[[Any], Any]]] = {
     "study": {"name": _text, "title": _text, "reference": _text, "arm": _text, "task": _task,
               "seconds": _number, "controllers": _texts, "arith": _text, "payloads_kg": _numbers,
-              "perturb": _integer, "metrics": _texts},
+              "perturb": _integer, "metrics": _texts, "task_params": _table, "max_error_rad": _number,
+              "max_saturated_s": _number},
     "tune": {"optimizer": _text_or_texts, "particles": _integer, "iterations": _integer, "seed": _integer,
-             "cost": _text, "optimizer_options": _optimizer_table, "bounds": _bounds,
+             "cost": _text_or_texts, "optimizer_options": _optimizer_table, "bounds": _bounds,
              "payload_kg": _number, "tuned_by": _tuned_by},
 }
 _GAIN_SET_KEYS = ("name", "controller", "arith", "source", "gains", "options")
@@ -198,7 +204,13 @@ def apply_override(doc: dict[str, Any], text: str, label: str = "--set") -> None
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()  # a bare word: a string
-    doc.setdefault(table, {})[name.strip()] = parsed
+    *path, leaf = name.strip().split(".")  # a dotted key reaches into a sub-table (optimizer_options.pso.w)
+    node = doc.setdefault(table, {})
+    for part in path:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ValueError(f"{label} {text!r}: {table}.{'.'.join(path)} is not a table")
+    node[leaf] = parsed
 
 
 def _gain_set(where: str, raw: Any) -> GainSet:
@@ -287,6 +299,8 @@ def load_study(path: str | Path = DEFAULT_STUDY, overrides: Sequence[str] = (),
     task = values.pop("task", None)
     if isinstance(values.get("optimizer"), tuple):  # several: one tuned case per optimiser and controller
         values["optimizers"] = values.pop("optimizer")
+    if isinstance(values.get("cost"), tuple):  # several: one tuned case per optimiser, cost and controller
+        values["costs"] = values.pop("cost")
     if "bounds" in values:
         values["gain_bounds"] = values.pop("bounds")
     if "payloads_kg" in values:
@@ -303,7 +317,8 @@ def load_study(path: str | Path = DEFAULT_STUDY, overrides: Sequence[str] = (),
     if task is not None:
         from hil.system import default_system, load_system
 
-        runs = (default_system() if arm_path is None else load_system(arm_path)).task.name
+        tp = study.task_params or None
+        runs = (default_system() if arm_path is None else load_system(arm_path, tp)).task.name
         if task != runs:
             raise ValueError(f"{label}: [study] task = {task!r}, but its arm runs {runs!r} (the arm file's "
                              "[firmware] task)")

@@ -20,6 +20,33 @@ void task_circle_feedforward(const float *p, int32_t n, float *r)
     model_feedforward(p, r[0], r[1], r[2], r[3], r[4], r[5], r + 6);
 }
 
+/* tasks.two_link_rates: w = (qd_a, qd_b, qdd_a, qdd_b) of a planar 2R arm (links la, lb, angles qa, qb
+ * relative) whose tip moves at (vx, vy) with acceleration (ax, ay): J qd = v, J qdd = a - Jdot qd */
+static void task_two_link_rates(float la, float lb, float qa, float qb, float vx, float vy, float ax, float ay,
+                                float *w)
+{
+    const float ca = f32_cosf(qa);
+    const float sa = f32_sinf(qa);
+    const float cab = f32_cosf(qa + qb);
+    const float sab = f32_sinf(qa + qb);
+    /* J = [[-la sa - lb sab, -lb sab], [la ca + lb cab, lb cab]], det = la lb sin qb */
+    const float j11 = -la * sa - lb * sab;
+    const float j12 = -lb * sab;
+    const float j21 = la * ca + lb * cab;
+    const float j22 = lb * cab;
+    const float det = j11 * j22 - j12 * j21;
+    const float qda = (j22 * vx - j12 * vy) / det;
+    const float qdb = (j11 * vy - j21 * vx) / det;
+    const float wa = qda;
+    const float wab = qda + qdb;
+    const float b1 = ax + la * ca * wa * wa + lb * cab * wab * wab; /* a - Jdot qd */
+    const float b2 = ay + la * sa * wa * wa + lb * sab * wab * wab;
+    w[0] = qda;
+    w[1] = qdb;
+    w[2] = (j22 * b1 - j12 * b2) / det;
+    w[3] = (j11 * b2 - j21 * b1) / det;
+}
+
 void task_helix_ik(const float *p, float x, float y, float z, float *q)
 {
     const float a2 = p[TASK_H_A2];
@@ -47,8 +74,7 @@ void task_helix_reference(const float *p, int64_t k, int32_t n, float *r)
     const float x = p[TASK_H_XC] + rad * cw;
     const float y = p[TASK_H_YC] + rad * sw;
     const float z = p[TASK_H_Z0] + p[TASK_H_VZ] * t;
-    float q[3], vx, vy, vz, ax, ay, rho, rho_d, qd1, qdd1, rho_dd, a2, a3, c2, s2, c23, s23;
-    float j11, j12, j21, j22, det, qd2, qd3, w2, w23, b1, b2;
+    float q[3], vx, vy, vz, ax, ay, rho, rho_d, qd1, qdd1, rho_dd, jr[4];
     int32_t i;
     (void)n;
     task_helix_ik(p, x, y, z, q);
@@ -72,30 +98,14 @@ void task_helix_reference(const float *p, int64_t k, int32_t n, float *r)
     qd1 = (x * vy - y * vx) / (rho * rho);
     qdd1 = (x * ay - y * ax) / (rho * rho) - 2.0f * rho_d * qd1 / rho;
     rho_dd = (vx * vx + vy * vy + x * ax + y * ay) / rho - rho_d * rho_d / rho;
-    a2 = p[TASK_H_A2];
-    a3 = p[TASK_H_A3];
-    c2 = f32_cosf(q[1]);
-    s2 = f32_sinf(q[1]);
-    c23 = f32_cosf(q[1] + q[2]);
-    s23 = f32_sinf(q[1] + q[2]);
-    /* J = d(rho, z)/d(q2, q3) = [[-a2 s2 - a3 s23, -a3 s23], [a2 c2 + a3 c23, a3 c23]], det = a2 a3 sin q3 */
-    j11 = -a2 * s2 - a3 * s23;
-    j12 = -a3 * s23;
-    j21 = a2 * c2 + a3 * c23;
-    j22 = a3 * c23;
-    det = j11 * j22 - j12 * j21;
-    qd2 = (j22 * rho_d - j12 * vz) / det;
-    qd3 = (j11 * vz - j21 * rho_d) / det;
-    w2 = qd2;
-    w23 = qd2 + qd3;
-    b1 = rho_dd + a2 * c2 * w2 * w2 + a3 * c23 * w23 * w23;
-    b2 = a2 * s2 * w2 * w2 + a3 * s23 * w23 * w23; /* z'' = 0 on the helix */
+    /* the shoulder and the elbow: a 2R arm in the (reach, height) plane, z'' = 0 on the helix */
+    task_two_link_rates(p[TASK_H_A2], p[TASK_H_A3], q[1], q[2], rho_d, vz, rho_dd, 0.0f, jr);
     r[3] = qd1;
-    r[4] = qd2;
-    r[5] = qd3;
+    r[4] = jr[0];
+    r[5] = jr[1];
     r[6] = qdd1;
-    r[7] = (j22 * b1 - j12 * b2) / det;
-    r[8] = (j11 * b2 - j21 * b1) / det;
+    r[7] = jr[2];
+    r[8] = jr[3];
 }
 
 void task_quintic_reference(const float *p, int64_t k, int32_t n, float *r)
@@ -112,6 +122,120 @@ void task_quintic_reference(const float *p, int64_t k, int32_t n, float *r)
         r[j] = p[1 + j] * (1.0f - s) + p[1 + n + j] * s; /* exactly home at u = 0 and exactly goal at u = 1 */
         r[n + j] = span * sd;
         r[2 * n + j] = span * sdd;
+    }
+}
+
+/* contour_path: tip point and its first and second derivative in s (x, y, xs, ys, xss, yss) */
+static void task_contour_path(const float *p, float s, float *c)
+{
+    if (p[TASK_C_SHAPE] == 0.0f) {
+        const float dx = p[TASK_C_X1] - p[TASK_C_X0];
+        const float dy = p[TASK_C_Y1] - p[TASK_C_Y0];
+        c[0] = p[TASK_C_X0] + s * dx;
+        c[1] = p[TASK_C_Y0] + s * dy;
+        c[2] = dx;
+        c[3] = dy;
+        c[4] = 0.0f;
+        c[5] = 0.0f;
+    } else {
+        const float w = (float)(2.0 * 3.141592653589793) * p[TASK_C_TURNS];
+        const float th = p[TASK_C_THETA0] + w * s;
+        const float co = f32_cosf(th);
+        const float sn = f32_sinf(th);
+        const float rad = p[TASK_C_RADIUS];
+        c[0] = p[TASK_C_XC] + rad * co;
+        c[1] = p[TASK_C_YC] + rad * sn;
+        c[2] = -rad * w * sn;
+        c[3] = rad * w * co;
+        c[4] = -rad * w * w * co;
+        c[5] = -rad * w * w * sn;
+    }
+}
+
+/* contour_ik: joint angles of tip (x, y) at path parameter s, q2 > 0, unwrapped against the guide angle */
+static void task_contour_ik(const float *p, float s, float x, float y, float *q)
+{
+    const float l1 = p[TASK_C_L1];
+    const float l2 = p[TASK_C_L2];
+    const float phi = p[TASK_C_PHI];
+    const float wx = x - p[TASK_C_L3] * f32_cosf(phi);
+    const float wy = y - p[TASK_C_L3] * f32_sinf(phi);
+    const float c2 = (wx * wx + wy * wy - l1 * l1 - l2 * l2) / (2.0f * l1 * l2);
+    const float q2 = f32_atan2f(f32_sqrtf(1.0f - c2 * c2), c2);
+    const float g = p[TASK_C_GUIDE0] + p[TASK_C_GUIDE_RATE] * s;
+    const float cg = f32_cosf(g);
+    const float sg = f32_sinf(g);
+    const float aw = g + f32_atan2f(cg * wy - sg * wx, cg * wx + sg * wy);
+    const float q1 = aw - f32_atan2f(l2 * f32_sinf(q2), l1 + l2 * f32_cosf(q2));
+    q[0] = q1;
+    q[1] = q2;
+    q[2] = phi - q1 - q2;
+}
+
+void task_contour_reference(const float *p, int64_t k, int32_t n, float *r)
+{
+    const int64_t n_ticks = (int64_t)(p[TASK_C_SECONDS] / DT + 0.5f);
+    int64_t kk = k < n_ticks ? k : n_ticks;
+    float u, t_total, s, sd, sdd, c[6], q[3], vx, vy, ax, ay, jr[4];
+    (void)n;
+    if (kk < 0) {
+        kk = 0;
+    }
+    u = (float)kk / (float)n_ticks;
+    t_total = p[TASK_C_SECONDS];
+    s = u * u * u * (10.0f + u * (-15.0f + 6.0f * u));
+    sd = 30.0f * u * u * (1.0f - u) * (1.0f - u) / t_total;
+    sdd = 60.0f * u * (1.0f - u) * (1.0f - 2.0f * u) / (t_total * t_total);
+    task_contour_path(p, s, c);
+    task_contour_ik(p, s, c[0], c[1], q);
+    vx = c[2] * sd;
+    vy = c[3] * sd;
+    ax = c[4] * sd * sd + c[2] * sdd;
+    ay = c[5] * sd * sd + c[3] * sdd;
+    /* the wrist moves as the tip (phi is constant): links 1 and 2 are a 2R arm */
+    task_two_link_rates(p[TASK_C_L1], p[TASK_C_L2], q[0], q[1], vx, vy, ax, ay, jr);
+    r[0] = q[0];
+    r[1] = q[1];
+    r[2] = q[2];
+    r[3] = jr[0];
+    r[4] = jr[1];
+    r[5] = -jr[0] - jr[1];
+    r[6] = jr[2];
+    r[7] = jr[3];
+    r[8] = -jr[2] - jr[3];
+}
+
+void task_contour_position_reference(const float *p, float qm, float *out)
+{
+    const int64_t n_tab = (int64_t)p[TASK_C_N_TABLE];
+    const float h = p[TASK_C_DQM];
+    const float u = (qm - p[TASK_C_QM0]) / h;
+    int64_t i;
+    float t, t2, t3, h00, h10, h01, h11;
+    int32_t j;
+    if (!(u > 0.0f)) { /* also a NaN angle: the start values */
+        i = 0;
+        t = 0.0f;
+    } else if (u >= (float)(n_tab - 1)) {
+        i = n_tab - 2;
+        t = 1.0f;
+    } else {
+        i = (int64_t)u;
+        t = u - (float)i;
+    }
+    t2 = t * t;
+    t3 = t2 * t;
+    h00 = 2.0f * t3 - 3.0f * t2 + 1.0f;
+    h10 = t3 - 2.0f * t2 + t;
+    h01 = 3.0f * t2 - 2.0f * t3;
+    h11 = t3 - t2;
+    for (j = 0; j < 2; j++) {
+        const int64_t oq = TASK_C_TABLE + j * n_tab + i;
+        const int64_t od = TASK_C_TABLE + (2 + j) * n_tab + i;
+        const float d0 = p[od];
+        const float d1 = p[od + 1];
+        out[j] = h00 * p[oq] + h10 * (d0 * h) + h01 * p[oq + 1] + h11 * (d1 * h);
+        out[2 + j] = d0 + t * (d1 - d0);
     }
 }
 
