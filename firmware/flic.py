@@ -37,6 +37,11 @@ Fuzzy inference ``FLC(x, y)``
   value of a mirrored input is bit-identical). The output never reaches +-24 V: the centroid of the
   clipped PL set is at most 21.3 V; the integral supplies the rest.
 
+On a board with another bridge supply ``V_s`` (the factory's ``v_limit``) the output universe is scaled to
+it: the surface's value times ``V_s / 24`` (one Q24 multiply in IQ, one float32 multiply in float32; not
+applied at 24 V, so the study's bits are unchanged), and the output and the integrator are limited to
+``+-V_s``: the same fuzzy law, normalised to the drive's full scale.
+
 float32 arithmetic: :func:`flc_f32` runs this inference each call, ``exp`` by :func:`firmware.f32math.expf`;
 the output-set samples are constants (:data:`OUT_MF`, computed with the same ``expf``), as in the C.
 
@@ -301,16 +306,22 @@ def _surface_kernel(A: Arith):
 
 
 # ------------------------------------------------------------------------------------------ controller
-def make_flic_step(A: Arith):
-    """FLIC step in arithmetic ``A`` (step signature of :mod:`firmware.isr`)."""
+Q_SCALE = 24  # the output universe's scale V_s / 24, Q24
+
+
+def make_flic_step(A: Arith, v_limit: float = Q.V_LIMIT):
+    """FLIC step in arithmetic ``A`` (step signature of :mod:`firmware.isr`), its output universe scaled to
+    and its output and integrator limited to +-``v_limit`` (the board's bridge supply, V)."""
     load, store = A.load, A.store
     adds, subs, rsmpy, sat = A.adds, A.subs, A.rsmpy, A.sat
     surf = _surface_kernel(A)
     filt = make_error_filter(A, X_EPREV, X_D, X_PRIMED, G_FA, G_FB)
-    integ_load, integ_update = make_clamped_integrator(A, X_I, G_FKIDT)
+    integ_load, integ_update = make_clamped_integrator(A, X_I, G_FKIDT, v_limit)
     add_ff = make_feedforward(A, G_FF)
-    vmax = A.const(Q.V_LIMIT, Q.Q_VOLT)
-    vmin = A.const(-Q.V_LIMIT, Q.Q_VOLT)
+    vmax = A.const(v_limit, Q.Q_VOLT)
+    vmin = A.const(-v_limit, Q.Q_VOLT)
+    scaled = v_limit != Q.V_LIMIT
+    k_scale = A.const(v_limit / Q.V_LIMIT, Q_SCALE)
     xmax = A.const(E_RANGE, Q_X)
     xmin = A.const(-E_RANGE, Q_X)
     ymax = A.const(DE_RANGE, Q.Q_RATE)
@@ -326,7 +337,10 @@ def make_flic_step(A: Arith):
             integ = integ_load(cs, xo, primed)
             x = sat(rsmpy(e, load(gains, g + G_FKP), SH_X), xmin, xmax)
             y = sat(rsmpy(d, load(gains, g + G_FKD), SH_Y), ymin, ymax)
-            u = add_ff(gains, g, ref, RQ_FF * n + j, adds(surf(x, y), integ))
+            fuzzy = surf(x, y)
+            if scaled:
+                fuzzy = rsmpy(fuzzy, k_scale, Q_SCALE)
+            u = add_ff(gains, g, ref, RQ_FF * n + j, adds(fuzzy, integ))
             integ_update(cs, xo, gains, g, integ, e, u)
             store(out, j, sat(u, vmin, vmax))
 
@@ -353,7 +367,7 @@ def _linearise(g, options, joint, dt):
 SPEC = ControllerSpec(
     name="flic", summary="fuzzy logic (Mamdani, centroid) plus integral + computed-torque feed-forward",
     gains=GAINS, encoded=ENCODED, state=STATE, options=(FC_HZ, FEEDFORWARD), make_step=make_flic_step,
-    linearise=_linearise, c_constants=(("Q_X", Q_X),), own_c_source=True)
+    linearise=_linearise, c_constants=(("Q_X", Q_X), ("Q_SCALE", Q_SCALE)), own_c_source=True)
 #: The encoder of the gain array (:meth:`firmware.spec.ControllerSpec.encode_gains`).
 encode_gains = SPEC.encode_gains
 

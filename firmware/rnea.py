@@ -251,7 +251,9 @@ def _inertia_mul(p, o, x, y, z):
 def drive_command(p, o, j, qd, qdd, tau):
     """The command of joint ``j``'s drive (drive block at ``p[o:]``) for the joint's rate [rad/s],
     acceleration [rad/s^2] and load torque [N m]: the armature voltage [V] of a motor, the torque [N m] of a
-    torque-driven joint (module docstring)."""
+    torque-driven joint (module docstring). The study's own task keeps
+    :func:`firmware.model.motor_voltage` (the same equation without the mesh loss, in another float32
+    operation order: its bits are the study's)."""
     b = o + N_DRIVE * j
     if p[b + D_KIND] == np.float32(DRIVE_TORQUE):
         return tau

@@ -32,6 +32,7 @@
 #define FLIC_N_GAINS (FLIC_N_JOINTS * FLIC_NGJ)
 
 #define FLIC_Q_X 24
+#define FLIC_Q_SCALE 24
 
 typedef struct {
     int32_t x[FLIC_N_STATE];

@@ -124,7 +124,7 @@ def test_refusals() -> None:
         dh3.firmware("ctc", "fixed")
     planar = load_system(ROOT / "arms" / "planar3r.toml")  # torque-driven, its task carries no model
     with pytest.raises(ValueError, match=r"controller 'ctc' needs the task hooks \['inverse_dynamics'\]; "
-                                         r"task 'joint-quintic' has \[\]"):
+                                         r"task 'planar3r-contour' has \['position_reference'\]"):
         make_firmware("ctc", "fixed", task=planar.task, board=planar.board,
                       gains={"kp": [10.0] * 3, "kd": [5.0] * 3})
     with pytest.raises(ValueError, match="needs a task with the hook 'inverse_dynamics'"):

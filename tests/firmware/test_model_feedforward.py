@@ -10,8 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware import make_firmware, rnea, smc
+from firmware import arith as arith_
+from firmware import flic, make_firmware, rnea, smc
 from firmware.cbuild import ptr
+from firmware.kernel import closure_kernel
 from firmware.tasks import make_task
 from hil.loop import simulate
 from hil.system import load_system, nominal_drives, nominal_model
@@ -105,6 +107,40 @@ def test_smc_runs_on_the_dh_arm_with_its_motors_and_its_c_isr_is_the_same_bits(c
     qposcnt, rx = isr_traces.count_trace(fw, seed=6, n_ticks=3000, outage_at=1000, range_at=2000)
     isr_traces.assert_same_runs(isr_traces.python_trace(fw, gains, qposcnt, rx),
                                 isr_traces.c_trace(lib, fw, "smc", gains, qposcnt, rx))
+
+
+@pytest.mark.parametrize("arith", ["fixed", "float"])
+def test_flic_scales_its_output_universe_to_the_bridge(arith) -> None:
+    """The first call after a reset (no integral, no derivative, no feed-forward): the fuzzy surface's
+    output, scaled by V_s / 24 exactly as the chip does it (one Q24 multiply, or one float32 multiply)."""
+    A = {"fixed": arith_.IQ, "float": arith_.F32}[arith]
+    fw = make_firmware("flic", arith, feedforward=False)
+    gains = fw.encode_gains([10.0, 1.0, 0.0, 10.0, 1.0, 0.0])
+    ref = np.zeros(10, fw.dtype)
+    ref[0:2] = [A.const(0.03, 24), A.const(-0.05, 24)]  # errors within the e universe
+    outs = {}
+    for v in (24.0, 47.3):
+        step = closure_kernel(flic.make_flic_step(A, v_limit=v))
+        cs, out = np.zeros(fw.n_ctrl, fw.dtype), np.zeros(2, fw.dtype)
+        step(cs, gains, ref, np.zeros(2, fw.dtype), out)
+        outs[v] = out
+    k = A.const(47.3 / 24.0, flic.Q_SCALE)
+    want = [A.rsmpy(u, k, flic.Q_SCALE) for u in outs[24.0]] if arith == "fixed" else outs[24.0] * k
+    assert np.array_equal(outs[47.3], np.array(want, fw.dtype)) and np.all(outs[24.0] != 0)
+
+
+@pytest.mark.parametrize("arith", ["fixed", "float"])
+def test_flic_runs_on_the_dh_arm_and_its_c_isr_is_the_same_bits(clib_for, isr_traces, arith) -> None:
+    gains = {"fkp": [10.0] * 3, "fkd": [1.0] * 3, "fki": [300.0] * 3}
+    fw = make_firmware("flic", arith, task=DH3.task, board=DH3.board, gains=gains)
+    tr = simulate(fw, plant_params=DH3.arm, seconds=8.0)
+    assert tr.stop_reason == "completed" and np.abs(tr.volts).max() <= 47.3
+    assert np.sqrt(np.mean((tr.q_des - tr.q_true) ** 2)) < 2e-3
+    lib = clib_for(fw)
+    enc = fw.encode_gains(fw.default_gains)
+    qposcnt, rx = isr_traces.count_trace(fw, seed=8, n_ticks=3000, outage_at=1000, range_at=2000)
+    isr_traces.assert_same_runs(isr_traces.python_trace(fw, enc, qposcnt, rx),
+                                isr_traces.c_trace(lib, fw, "flic", enc, qposcnt, rx))
 
 
 def test_smc_is_refused_on_a_torque_driven_joint() -> None:

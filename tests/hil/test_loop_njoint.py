@@ -128,9 +128,6 @@ def test_firmware_refuses_what_the_task_or_board_cannot_serve(dh3) -> None:
     with pytest.raises(ValueError, match=r"controller .smc. with options .* needs the task.s feed-forward"):
         make_firmware("smc", "fixed", task=plain, board=dataclasses.replace(dh3.board, home=plain.home),
                       gains={g.name: [g.default[0]] * 3 for g in smc.gains})
-    with pytest.raises(ValueError, match="written for a 24 V bridge"):
-        make_firmware("flic", "fixed", task=dh3.task, board=dh3.board, feedforward=False,
-                      gains={g.name: [g.default[0]] * 3 for g in make_firmware("flic", "fixed").spec.gains})
     with pytest.raises(ValueError, match="task 'dh3-helix' serves 3 joints; board 'test' has 2"):
         make_firmware("pid", "fixed", task=dh3.task, board=_quintic_board(2, (0.0, 0.0)))
     with pytest.raises(ValueError, match=r"gain kp = \[1.0, 2.0\] must be 3 values"):
