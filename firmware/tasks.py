@@ -27,8 +27,8 @@ Shipped tasks (:data:`TASKS`, :func:`make_task`):
   0.
 - ``planar3r-contour``: the position-domain peer study's Cartesian contours on a planar 3R arm
   (reference/peer-3r-position-domain.md section 3; :mod:`firmware.contour`): a line or a circle at a fixed
-  tip orientation, quintic ``s(t)``, closed-form inverse kinematics (q2 > 0). No feed-forward model; the
-  hook ``"position_reference"`` gives the slaves' references as functions of the master angle.
+  tip orientation, quintic ``s(t)``, closed-form inverse kinematics (q2 > 0); the hook
+  ``"position_reference"`` gives the slaves' references as functions of the master angle.
 
 The chip's model of the arm, on every task but ``prm2dof-circle`` (which carries the study's own): with the
 parameter ``model`` (a D-H chain description, :func:`firmware.rnea.pack_model`; :mod:`hil.system` hands it

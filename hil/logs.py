@@ -15,7 +15,7 @@ import can
 import numpy as np
 
 from hardware.board import Board
-from hil.protocol import ENCODER_ID, PWM_ID, Receiver, joint_frames, protocol_database, unwrap_s24
+from hil.protocol import ENCODER_ID, PWM_ID, Receiver, family_ids, joint_frames, protocol_database, unwrap_s24
 from plant.robot import PlantParams
 
 SUFFIXES = (".blf", ".asc", ".log")
@@ -123,6 +123,11 @@ def trajectory(path: str | Path, board: Board | PlantParams | None = None) -> di
         With several ENCODER (PWM) frames per period (more than 2 joints), a row is the period's last
         frame (the highest identifier) with every joint's latest value: a joint whose frame was lost keeps
         its previous value, as the firmware's eQEP would.
+
+    Raises
+    ------
+    ValueError
+        When the log holds ENCODER or PWM frames of an arm with more joints than ``board``.
     """
     if isinstance(board, Board):
         scale = [1.0 / j.encoder.counts_per_link_rad(j.gear_ratio) for j in board.joints]
@@ -133,8 +138,18 @@ def trajectory(path: str | Path, board: Board | PlantParams | None = None) -> di
         home = [0.0] * len(scale)
     n = len(scale)
     db = protocol_database(n)
-    enc_frames = {f.name: f.joints for f in joint_frames(db, "ENCODER")}
-    pwm_frames = {f.name: f.joints for f in joint_frames(db, "PWM")}
+    enc = joint_frames(db, "ENCODER")
+    pwm_f = joint_frames(db, "PWM")
+    logged = {m.arbitration_id for m in read_frames(path)}
+    families = family_ids("ENCODER") | family_ids("PWM")
+    other = sorted(logged & families - {f.frame_id for f in (*enc, *pwm_f)})
+    if other:
+        name = getattr(board, "name", "the study's 2-DOF arm")
+        raise ValueError(f"log {str(path)!r}: ENCODER/PWM frames {[hex(i) for i in other]} belong to an arm "
+                         f"with more joints than the {n} of board {name!r}; give the board of the arm that "
+                         "ran (hil.system.load_system(FILE).board)")
+    enc_frames = {f.name: f.joints for f in enc}
+    pwm_frames = {f.name: f.joints for f in pwm_f}
     last_enc, last_pwm = list(enc_frames)[-1], list(pwm_frames)[-1]  # by identifier: the period's last
     t_enc, counts, t_pwm, pwm = [], [], [], []
     count = [0] * n

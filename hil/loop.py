@@ -254,7 +254,7 @@ def _make_run(isr, step, n):
                 v_lim, fk_chain, contour, cost_out):
         """Run up to n_ticks periods; returns (ticks run, stop reason).
 
-        cost_out[0] = the cost named by ``limits[2]`` (a :data:`COST_KINDS` value), degrees; when
+        cost_out[0] = the cost named by ``limits[2]`` (a :data:`COST_KINDS` value, in its unit); when
         ``cost_out`` has three entries, [1] and [2] receive MRSE and MAE. ``v_lim[j]``: the output magnitude
         counted as saturated on joint j. ``fk_chain``: the packed kinematics (:mod:`plant.rigidbody`) the
         Cartesian cost needs (empty otherwise). ``contour``: the contour geometry the contour costs need
@@ -657,14 +657,16 @@ def simulate_batch(fw: Firmware, gains: np.ndarray,
         Simulated time per run (s).
     early_stop : EarlyStop, optional
         Stop criteria.
-    cost : {"mrse", "mae", "mrse+mae"}
-        The cost per run: MRSE (eq. 28a), MAE (eq. 28b) or their sum, degrees, of the measured joint
-        angles (as the study).
+    cost : str
+        The cost per run, a :data:`COST_KINDS` name (unit: :data:`COST_UNITS`): MRSE (eq. 28a), MAE (eq.
+        28b) or their sum, degrees, of the measured joint angles (as the study); the tip costs ``rmse_xyz``
+        and ``mse_xyz`` (an arm file's kinematics); the contour costs ``ise``, ``iae``, ``msmae`` (a contour
+        task).
 
     Returns
     -------
     BatchResult
-        ``costs`` = the chosen cost in degrees per run, or the penalty
+        ``costs`` = the chosen cost per run, or the penalty
         ``PENALTY_COST * (1 + fraction not run)`` for
         runs stopped early.
     """

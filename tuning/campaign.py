@@ -381,7 +381,19 @@ class CampaignSpec:
                 spec._plants[value] = spec._load_plant(value, label)
         if spec._plants and any([*grid.get("perturb", []), fixed.get("perturb", 0)]):
             spec._check_perturbable(label)
+        if any("arm_file" in carried for _, carried in spec._plants.values()):
+            spec._check_not_robust(label)
         return spec
+
+    def _check_not_robust(self, label: str) -> None:
+        """Robust tunes (several payloads, another aggregate, perturbed training plants) exist for the
+        study's 2-DOF arm only: refuse them beside an N-joint arm file, before any job."""
+        for key in ("payloads", "aggregate", "perturb_train"):
+            values = self.grid.get(key, [self.fixed.get(key, KEYS[key].default)])
+            odd = [v for v in values if v != KEYS[key].default]
+            if odd:
+                raise ValueError(f"{label}: {key} = {odd[0]!r} with an N-joint arm file as plant: robust "
+                                 "tuning exists for the study's 2-DOF arm only (not supported yet)")
 
     def _plant_file(self, value: str) -> Path:
         base = Path(".") if self.path is None else self.path.parent
@@ -638,8 +650,9 @@ def run_job(job: Job) -> dict[str, Any]:
     m = report.trace_metrics(trace, plant)
     done = trace.stop_reason == "completed"
     gains = dict(zip(tr.fw.gain_names, map(float, r.best_x), strict=True))
-    values = (float(r.best_cost), float(tr.start_cost), m.mrse_deg, m.mae_deg, m.rmse_ee_mm,
-              m.max_abs_err_deg[0], m.max_abs_err_deg[1], float(np.mean(m.chattering_v)))
+    err = [*m.max_abs_err_deg, math.nan]  # a 1-joint arm has no joint 2
+    values = (float(r.best_cost), float(tr.start_cost), m.mrse_deg, m.mae_deg, m.rmse_ee_mm, err[0], err[1],
+              float(np.mean(m.chattering_v)))
     row = {"job_id": job.id, **_row_settings(s)}
     row.update({k: (float(v) if done or k in ("best_cost", "start_cost") else math.nan)
                 for k, v in zip(METRIC_COLUMNS, values, strict=True)})

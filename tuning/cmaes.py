@@ -100,7 +100,8 @@ def default_population(dim: int) -> int:
 
 @dataclass(frozen=True)
 class Parameters:
-    """Strategy parameters of the (mu/mu_w, lambda)-CMA-ES: Hansen's tutorial, Table 1, positive weights."""
+    """Strategy parameters of the (mu/mu_w, lambda)-CMA-ES: Hansen's tutorial, Table 1, with the negative
+    weights of active CMA when :func:`parameters` is asked for them."""
 
     n: int  #: dimension
     lam: int  #: population size lambda
@@ -297,7 +298,8 @@ def cmaes(
     par = parameters(dim, lam, active)
     options = dict(population=lam, max_iter=max_iter, sigma0=sigma0, target=target, stall_iter=stall_iter,
                    tol=tol)  # fmt: skip
-    options["active"] = active
+    if active:  # named only when on: a checkpoint of the positive-weights default before it still resumes
+        options["active"] = True
 
     def snapshot() -> dict[str, Any]:
         return {**dist.state(), "rng": rng.bit_generator.state}

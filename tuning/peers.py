@@ -321,7 +321,7 @@ OPTIMIZERS: dict[str, OptimizerSpec] = {
     "pso": OptimizerSpec("ours PSO (constriction)", None, _ours("pso", "n_particles"), False),
     "de": OptimizerSpec("ours DE (best1bin 0.8/0.7)", None, _ours("de", "population"), False),
     "ga": OptimizerSpec("ours GA", None, _ours("ga", "population", per_iteration=False), False),
-    # ours, adopted from the peers that won (issue 13): lambda = the benchmark's population, sigma0 = 0.3
+    # ours, adopted from the peers that won (issue 13): lambda = the population, active CMA, sigma0 1/6
     "cmaes": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror)", None, _ours("cmaes", "population"),
                            False),
     # the variants it was chosen from: the tutorial's positive weights and sigma0 of 0.2-0.3 of the range,

@@ -278,7 +278,8 @@ class StudySettings:
                 out += [Case(f"{opt}-{cost}-{c}" + (f"-{arith}" if several else ""),
                              f"{opt.upper()}-{cost.upper()}-{c.upper()}", c, arith,
                              f"{opt}_{cost}_{c}_{arith}", optimizer=opt, cost=cost)
-                        for opt in self.tuners for cost in self.costs for c in self.controllers]
+                        for opt in self.tuners for cost in self.costs for c in self.controllers
+                        if opt in self.tuned_by.get(c, self.tuners)]
             elif not self.evaluate_only:
                 many = len(self.tuners) > 1
                 out += [Case(f"{opt}-{c}" + (f"-{arith}" if several else ""),

@@ -650,13 +650,28 @@ def load_state(out_dir: str | os.PathLike[str]) -> TuneState:
         if data.get("format") != STATE_VERSION:
             raise ValueError(f"format {data.get('format')!r}, this version reads {STATE_VERSION}")
         counts = tuple(int(v) for v in data["counts"])
-        state = TuneState(path=Path(shown), settings=data["settings"], start_cost=float(data["start_cost"]),
+        state = TuneState(path=Path(shown), settings=_robust_normalised(data["settings"]),
+                          start_cost=float(data["start_cost"]),
                           counts=(counts[0], counts[1], counts[2]), optimizer=data["optimizer"])
         state.iteration  # noqa: B018 - the checkpoint has its history
     except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
         raise ValueError(f"--resume {shown}: {STATE_FILE} is unreadable ({exc}); start a new run with "
                          "--out") from None
     return state
+
+
+def _robust_normalised(settings: dict[str, Any]) -> dict[str, Any]:
+    """Saved settings as :func:`tune` records them now: a perturbed-draw seed without draws is 0, and robust
+    settings that are all defaults are not recorded (a state written before either rule still resumes)."""
+    if not all(k in settings for k in ROBUST_SETTINGS):
+        return settings
+    out = dict(settings)
+    if not out["perturb"]:
+        out["perturb_seed"] = 0
+    if all(out[k] == v for k, v in ROBUST_SETTINGS.items()):
+        for k in ROBUST_SETTINGS:
+            del out[k]
+    return out
 
 
 def resume_tune(out_dir: str | os.PathLike[str], *, callback: Callable[[Progress], Any] | None = None,

@@ -163,6 +163,9 @@ def test_a_three_joint_log_decodes_with_the_generated_protocol(fw, dh3, tmp_path
     assert np.allclose(tr["t_enc"], np.arange(100) * 1e-3, atol=1e-6)
     assert np.allclose(tr["q"], res.trace.q_meas, atol=1e-4)  # the firmware's eQEP conversion, home included
     assert np.array_equal(tr["pwm"], cmd)
+    with pytest.raises(ValueError, match=r"frames \['0x101', '0x111'\] belong to an arm with more joints "
+                                         r"than the 2 of board"):
+        logs.trajectory(path)  # the 2-DOF default would drop joint 3's frames
 
 
 # --------------------------------------------------------------------------- one frame of the period lost

@@ -304,10 +304,19 @@ def test_a_campaign_runs_over_n_joint_arm_files(tmp_path: Path, cluster) -> None
         job_plant(spec.jobs()[0])
 
 
-def test_perturbed_draws_of_an_n_joint_arm_are_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("extra", "message"), [
+    ("[tune]\nperturb = 1\n", "perturbed draws exist for the study's 2-DOF arm only"),
+    ("[tune]\npayloads = [0.0, 0.1]\n", r"payloads = \[0.0, 0.1\] with an N-joint arm file as plant: robust"),
+    ("[grid]\naggregate = [\"mean\", \"max\"]\n", "aggregate = 'max' with an N-joint arm file as plant"),
+    ("[tune]\nperturb_train = 3\n", "perturb_train = 3 with an N-joint arm file as plant"),
+])
+def test_what_exists_for_the_2dof_arm_only_is_refused_beside_an_arm_file(tmp_path: Path, extra: str,
+                                                                          message: str) -> None:
     shutil.copy(ROOT / "arms" / "dh3dof.toml", tmp_path / "dh3dof.toml")
-    with pytest.raises(ValueError, match="perturbed draws exist for the study's 2-DOF arm only"):
-        _spec('[tune]\nplant = "dh3dof.toml"\nperturb = 1\n', tmp_path / "c.toml")
+    text = extra.replace("[tune]\n", '[tune]\nplant = "dh3dof.toml"\n') if extra.startswith("[tune]") else \
+        extra + '[tune]\nplant = "dh3dof.toml"\n'
+    with pytest.raises(ValueError, match=message):
+        _spec(text, tmp_path / "c.toml")
 
 
 def test_resume_skips_finished_jobs_and_runs_only_the_rest(tmp_path: Path, cluster) -> None:

@@ -34,6 +34,11 @@ def test_the_cases_are_the_papers(contour) -> None:
         == {"epsilon": 0.1, "bumpless": False, "rate_ticks": 1}
 
 
+def test_tuned_by_restricts_the_optimisers_with_several_costs_too() -> None:
+    s = load_study(STUDIES["linear"], ['tune.tuned_by={pdc=["de"]}']).settings
+    assert [c.name for c in s.cases() if c.optimizer] == ["de-ise-pdc", "de-iae-pdc", "de-msmae-pdc"]
+
+
 def test_the_assumptions_switch_from_the_command_line() -> None:
     sets = ["tune.optimizer_options.pso.draws=dimension", "tune.optimizer_options.pso.eps=0.05",
             "options.rate_ticks=10"]

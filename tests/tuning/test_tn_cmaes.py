@@ -88,10 +88,21 @@ def test_resume_refuses_another_sigma0_or_population():
     state = info.value.result.state
     with pytest.raises(ValueError, match="resume: sigma0 = 0.2 differs from the saved run's 0.1666"):
         RUN(rastrigin, BOX4, seed=3, sigma0=0.2, resume=state)
-    with pytest.raises(ValueError, match="resume: active = False differs from the saved run's True"):
+    with pytest.raises(ValueError, match="resume: active = .* differs from the saved run's True"):
         RUN(rastrigin, BOX4, seed=3, active=False, resume=state)
     with pytest.raises(ValueError, match="resume: population = 9 differs from the saved run's 8"):
         RUN(rastrigin, BOX4, seed=3, population=9, resume=state)
+
+
+def test_a_positive_weights_run_resumes_as_a_checkpoint_of_that_default_did():
+    """active=False is not named in the options (the module's first default): such a checkpoint, older or
+    new, resumes to the uninterrupted run."""
+    whole = RUN(rastrigin, BOX4, seed=3, active=False, sigma0=0.3)
+    with pytest.raises(Interrupted) as info:
+        RUN(rastrigin, BOX4, seed=3, active=False, sigma0=0.3, callback=_stop_after(4))
+    assert "active" not in info.value.result.state["options"]
+    again = RUN(rastrigin, BOX4, seed=3, active=False, sigma0=0.3, resume=info.value.result.state)
+    assert same_run(again, whole)
 
 
 def test_one_cost_call_of_lambda_rows_per_generation_default_lambda():

@@ -201,6 +201,20 @@ def test_resume_accepts_the_saved_settings_given_again(interrupted_dir: Path) ->
     state.check_given("firmware_options", {"feedforward": True})
 
 
+def test_a_state_that_saved_a_draw_seed_without_draws_still_resumes(interrupted_dir: Path, tmp_path: Path):
+    """Before the seed of perturbed draws counted only with draws, ``perturb_seed`` alone made a tune's
+    robust settings be saved: such a state resumes to the same run as one without them."""
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(interrupted_dir, old)
+    state = json.loads((old / STATE_FILE).read_text())
+    state["settings"].update({"payloads": None, "aggregate": "mean", "perturb": 0, "perturb_seed": 7})
+    (old / STATE_FILE).write_text(json.dumps(state))
+    assert load_state(old).settings == load_state(interrupted_dir).settings
+    _same_tune(resume_tune(old), resume_tune(interrupted_dir))
+
+
 def test_tune_refuses_a_state_for_other_settings(interrupted_dir: Path) -> None:
     with pytest.raises(ValueError, match="iterations = 7 differs from the saved run's 6"):
         tune(**{**SETTINGS, "iterations": 7}, resume=load_state(interrupted_dir))
