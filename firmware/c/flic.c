@@ -91,8 +91,10 @@ int64_t flic_surface_iq(int64_t x, int64_t y)
 #define FLIC_STRUCT_iq FLIC_IQ
 #define FLIC_STRUCT_f32 FLIC_F32
 
+#ifdef BOARD_CTRL_V_LIMIT /* the controller body needs one output limit (flic_impl.h) */
 static int64_t flic_surf_iq(int64_t x, int64_t y) { return flic_surface_iq(x, y); }
 static float flic_surf_f32(float x, float y) { return flic_flc_f32(x, y); }
+#endif
 
 #include "arith_iq.h"
 #include "flic_impl.h"

@@ -17,6 +17,7 @@ from firmware.cbuild import ptr
 from firmware.contour import C_HOLD
 from firmware.kernel import closure_kernel
 from firmware.registry import make_firmware
+from firmware.tasks import make_task
 from hil.system import load_system
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -190,9 +191,14 @@ def test_bad_options_are_refused(options, message) -> None:
 
 
 def test_a_task_without_the_hook_is_refused() -> None:
-    with pytest.raises(ValueError, match="needs the task hooks"):
-        make_firmware("pdc", "fixed", task=load_system(ROOT / "arms" / "dh3dof.toml").task,
-                      board=load_system(ROOT / "arms" / "dh3dof.toml").board)
+    planar = load_system(ROOT / "arms" / "planar3r.toml")
+    quintic = make_task("joint-quintic", {"home": list(planar.task.home), "goal": list(planar.task.home),
+                                          "seconds": 1.0})
+    with pytest.raises(ValueError, match=r"needs the task hooks \['position_reference'\]"):
+        make_firmware("pdc", "fixed", task=quintic, board=planar.board)
+    dh3 = load_system(ROOT / "arms" / "dh3dof.toml")  # torques are not volts: refused on motor drives
+    with pytest.raises(ValueError, match="controller 'pdc' commands joint torques; board 'dh3dof' drives"):
+        make_firmware("pdc", "fixed", task=dh3.task, board=dh3.board)
 
 
 def test_gains_outside_the_published_box_are_refused() -> None:
