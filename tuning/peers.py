@@ -262,8 +262,47 @@ def _optuna_cma(cost_u: Callable[[np.ndarray], np.ndarray], dim: int, population
             study.tell(t, float(f) if math.isfinite(f) else 1e300)
 
 
+@contextlib.contextmanager
+def _pyswarms_contained() -> Iterator[None]:
+    """Keep pyswarms' Reporter out of the caller's folder and logging: each one it builds (on import and per
+    optimiser) reconfigures the root logger with a file handler on ``./report.log``. Run it in a scratch
+    working directory and put the root logger's level and handlers, and the loggers it disabled, back
+    afterwards."""
+    import logging
+    import os
+    import tempfile
+
+    root = logging.getLogger()
+    level, handlers = root.level, list(root.handlers)
+    enabled = [lg for lg in logging.Logger.manager.loggerDict.values()
+               if isinstance(lg, logging.Logger) and not lg.disabled]  # dictConfig disables them
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="dsptwin-pyswarms-") as scratch:
+        os.chdir(scratch)
+        try:
+            yield
+        finally:
+            os.chdir(cwd)
+            for h in root.handlers[:]:
+                if h not in handlers:
+                    root.removeHandler(h)
+                    h.close()
+            for h in handlers:
+                if h not in root.handlers:
+                    root.addHandler(h)
+            root.setLevel(level)
+            for lg in enabled:
+                lg.disabled = False
+
+
 def _pyswarms(cost_u: Callable[[np.ndarray], np.ndarray], dim: int, population: int, seed: int,
               budget: int) -> None:
+    with _pyswarms_contained():
+        _pyswarms_run(cost_u, dim, population, seed, budget)
+
+
+def _pyswarms_run(cost_u: Callable[[np.ndarray], np.ndarray], dim: int, population: int, seed: int,
+                  budget: int) -> None:
     import pyswarms as ps
 
     # pyswarms draws from numpy's legacy global generator: seed it for the run, restore it afterwards

@@ -40,9 +40,10 @@ class Counting:
 
 
 def need(name: str) -> None:
-    package = OPTIMIZERS[name].package
-    if package is not None:
-        pytest.importorskip(package)
+    """Skip a peer whose package (the bench extra) is not installed; found without importing it (pyswarms
+    writes ./report.log on import, tuning.peers keeps it in a scratch folder)."""
+    if not available(name):
+        pytest.skip(f"{OPTIMIZERS[name].package} is not installed (the bench extra)")
 
 
 def test_ours_are_in_the_table_and_always_available():
