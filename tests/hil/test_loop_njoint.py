@@ -122,8 +122,8 @@ def test_firmware_refuses_what_the_task_or_board_cannot_serve(dh3) -> None:
                                          r"none \(set feedforward = false\)"):
         make_firmware("pid", "fixed", task=plain, board=dataclasses.replace(dh3.board, home=plain.home),
                       gains=dh3.gains["pid"])
-    with pytest.raises(ValueError, match="needs starting gains for"):
-        dh3.firmware("smc", "fixed")
+    with pytest.raises(ValueError, match=r"'smc' on 3 joints needs starting gains for \['s', 'k'\]"):
+        make_firmware("smc", "fixed", task=dh3.task, board=dh3.board)  # the arm file's gains not given
     smc = make_firmware("smc", "fixed").spec
     with pytest.raises(ValueError, match=r"controller .smc. with options .* needs the task.s feed-forward"):
         make_firmware("smc", "fixed", task=plain, board=dataclasses.replace(dh3.board, home=plain.home),
