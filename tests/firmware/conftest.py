@@ -104,8 +104,27 @@ def assert_same_runs(py, c) -> None:
             raise AssertionError(f"{what} differs (first periods / entries {list(rows[:5])})")
 
 
+def closed_loop_replay(lib, fw, gains_si, plant, seconds: float):
+    """The counts the plant produced in a closed-loop run of ``fw`` (``hil.loop.simulate``), fed to the
+    Python and the C ISR: every period's outputs the same bits, and the Python ISR's voltages those the
+    closed loop commanded. Returns the closed loop's trace."""
+    from hil.loop import simulate
+
+    tr = simulate(fw, gains_si, plant, seconds=seconds)
+    assert tr.stop_reason == "completed"
+    gains = fw.encode_gains(gains_si)
+    qposcnt = tr.counts.astype(np.int64) % 2**32
+    rx = np.ones(len(tr.t), np.int32)
+    py = python_trace(fw, gains, qposcnt, rx)
+    v1 = fw.layout.dbg.index("v1")
+    assert py[3][:, v1:v1 + fw.n_joints].tobytes() == tr.volts.astype(np.float32).tobytes()
+    assert_same_runs(py, c_trace(lib, fw, fw.controller, gains, qposcnt, rx))
+    return tr
+
+
 @pytest.fixture(scope="session")
 def isr_traces():
-    """The trace helpers: ``count_trace``, ``python_trace``, ``c_trace``, ``assert_same_runs``."""
+    """The trace helpers: ``count_trace``, ``python_trace``, ``c_trace``, ``assert_same_runs``,
+    ``closed_loop_replay``."""
     return SimpleNamespace(count_trace=count_trace, python_trace=python_trace, c_trace=c_trace,
-                           assert_same_runs=assert_same_runs)
+                           assert_same_runs=assert_same_runs, closed_loop_replay=closed_loop_replay)

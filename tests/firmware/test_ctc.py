@@ -142,16 +142,8 @@ def test_c_twin_bit_exact_over_a_closed_loop_run(clib_for, isr_traces, arith_nam
     """The counts the plant produced in a whole 22 s closed-loop run, fed to the Python and the C ISR: every
     period's PWM and debug words equal, and equal to what the closed loop commanded."""
     fw = CTC.firmware("ctc", arith_name)
-    lib = clib_for(fw)
-    gains = fw.encode_gains(fw.default_gains)
-    tr = simulate(fw, fw.default_gains, CTC.arm, seconds=CTC.task.seconds)
-    assert tr.stop_reason == "completed" and len(tr.t) == CTC.task.n_ticks
-    qposcnt = tr.counts.astype(np.int64) % 2**32
-    rx = np.ones(len(tr.t), np.int32)
-    py = isr_traces.python_trace(fw, gains, qposcnt, rx)
-    v = py[3][:, fw.layout.dbg.index("v1"):fw.layout.dbg.index("v1") + N]
-    assert v.tobytes() == tr.volts.astype(np.float32).tobytes()
-    isr_traces.assert_same_runs(py, isr_traces.c_trace(lib, fw, "ctc", gains, qposcnt, rx))
+    tr = isr_traces.closed_loop_replay(clib_for(fw), fw, fw.default_gains, CTC.arm, CTC.task.seconds)
+    assert len(tr.t) == CTC.task.n_ticks  # the whole task
 
 
 @pytest.mark.parametrize("arith_name", ["fixed", "float"])

@@ -100,17 +100,7 @@ def test_the_default_network_is_constant_gains(arith_name) -> None:
 @pytest.mark.parametrize("arith_name", ["fixed", "float"])
 def test_c_twin_bit_exact_over_a_closed_loop_run(clib_for, isr_traces, arith_name) -> None:
     fw = CTC.firmware("ctc_nn", arith_name)
-    lib = clib_for(fw)
-    g = _random_net(4, 0.5)
-    gains = fw.encode_gains(g)
-    tr = simulate(fw, g, CTC.arm, seconds=CTC.task.seconds)
-    assert tr.stop_reason == "completed"
-    qposcnt = tr.counts.astype(np.int64) % 2**32
-    rx = np.ones(len(tr.t), np.int32)
-    py = isr_traces.python_trace(fw, gains, qposcnt, rx)
-    v = py[3][:, fw.layout.dbg.index("v1"):fw.layout.dbg.index("v1") + N]
-    assert v.tobytes() == tr.volts.astype(np.float32).tobytes()
-    isr_traces.assert_same_runs(py, isr_traces.c_trace(lib, fw, "ctc_nn", gains, qposcnt, rx))
+    isr_traces.closed_loop_replay(clib_for(fw), fw, _random_net(4, 0.5), CTC.arm, CTC.task.seconds)
 
 
 @pytest.mark.parametrize("arith_name", ["fixed", "float"])

@@ -79,11 +79,16 @@ def test_pid_feedforward_tracks_the_helix_better_and_its_c_isr_is_the_same_bits(
         assert tr.stop_reason == "completed"
         err[name] = float(np.sqrt(np.mean((tr.q_des - tr.q_true) ** 2)))
     assert err["on"] < 0.5 * err["off"], err
-    lib = clib_for(on)
-    gains = on.encode_gains(on.default_gains)
-    qposcnt, rx = isr_traces.count_trace(on, seed=5, n_ticks=3000, outage_at=1000, range_at=2000)
-    isr_traces.assert_same_runs(isr_traces.python_trace(on, gains, qposcnt, rx),
-                                isr_traces.c_trace(lib, on, "pid", gains, qposcnt, rx))
+    _c_isr_is_the_same_bits(clib_for(on), isr_traces, on, seed=5)
+
+
+def _c_isr_is_the_same_bits(lib, isr_traces, fw, seed: int) -> None:
+    """The C ISR of ``fw``'s board and task against the Python one, on a count trace with dropped samples, a
+    watchdog outage and a range fault (its default gains)."""
+    gains = fw.encode_gains(fw.default_gains)
+    qposcnt, rx = isr_traces.count_trace(fw, seed=seed, n_ticks=3000, outage_at=1000, range_at=2000)
+    isr_traces.assert_same_runs(isr_traces.python_trace(fw, gains, qposcnt, rx),
+                                isr_traces.c_trace(lib, fw, fw.controller, gains, qposcnt, rx))
 
 
 SMC_GAINS = {"s": [20.0] * 3, "k": [4.0] * 3}
@@ -102,11 +107,7 @@ def test_smc_runs_on_the_dh_arm_with_its_motors_and_its_c_isr_is_the_same_bits(c
     tr = simulate(fw, plant_params=DH3.arm, seconds=8.0)
     assert tr.stop_reason == "completed" and np.abs(tr.volts).max() <= 47.3
     assert np.sqrt(np.mean((tr.q_des - tr.q_true) ** 2)) < 1e-3  # rad: on the helix
-    lib = clib_for(fw)
-    gains = fw.encode_gains(fw.default_gains)
-    qposcnt, rx = isr_traces.count_trace(fw, seed=6, n_ticks=3000, outage_at=1000, range_at=2000)
-    isr_traces.assert_same_runs(isr_traces.python_trace(fw, gains, qposcnt, rx),
-                                isr_traces.c_trace(lib, fw, "smc", gains, qposcnt, rx))
+    _c_isr_is_the_same_bits(clib_for(fw), isr_traces, fw, seed=6)
 
 
 @pytest.mark.parametrize("arith", ["fixed", "float"])
@@ -136,11 +137,7 @@ def test_flic_runs_on_the_dh_arm_and_its_c_isr_is_the_same_bits(clib_for, isr_tr
     tr = simulate(fw, plant_params=DH3.arm, seconds=8.0)
     assert tr.stop_reason == "completed" and np.abs(tr.volts).max() <= 47.3
     assert np.sqrt(np.mean((tr.q_des - tr.q_true) ** 2)) < 2e-3
-    lib = clib_for(fw)
-    enc = fw.encode_gains(fw.default_gains)
-    qposcnt, rx = isr_traces.count_trace(fw, seed=8, n_ticks=3000, outage_at=1000, range_at=2000)
-    isr_traces.assert_same_runs(isr_traces.python_trace(fw, enc, qposcnt, rx),
-                                isr_traces.c_trace(lib, fw, "flic", enc, qposcnt, rx))
+    _c_isr_is_the_same_bits(clib_for(fw), isr_traces, fw, seed=8)
 
 
 def test_smc_is_refused_on_a_torque_driven_joint() -> None:
