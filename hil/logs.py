@@ -93,10 +93,14 @@ def decode_frames(path: str | Path, n_joints: int = 2) -> list[tuple[float, str,
     Frames that fail validation (unknown ID, DLC, checksum) are skipped; counters are not judged here (the
     log holds both directions and retransmissions as they were on the bus).
     """
-    db = protocol_database(n_joints)
+    return _decoded(read_frames(path), protocol_database(n_joints))
+
+
+def _decoded(frames: list[can.Message], db) -> list[tuple[float, str, dict[str, int]]]:
+    """:func:`decode_frames` of frames already read, in the protocol ``db``."""
     out = []
     rx = Receiver(db, accept=[m.name for m in db.messages], resync_after=0)  # 0: no counter rules
-    for msg in read_frames(path):
+    for msg in frames:
         values = rx.check(msg)
         if values is not None:
             out.append((msg.timestamp, db.get_message_by_frame_id(msg.arbitration_id).name, values))
@@ -140,7 +144,8 @@ def trajectory(path: str | Path, board: Board | PlantParams | None = None) -> di
     db = protocol_database(n)
     enc = joint_frames(db, "ENCODER")
     pwm_f = joint_frames(db, "PWM")
-    logged = {m.arbitration_id for m in read_frames(path)}
+    frames = read_frames(path)
+    logged = {m.arbitration_id for m in frames}
     families = family_ids("ENCODER") | family_ids("PWM")
     other = sorted(logged & families - {f.frame_id for f in (*enc, *pwm_f)})
     if other:
@@ -154,7 +159,7 @@ def trajectory(path: str | Path, board: Board | PlantParams | None = None) -> di
     t_enc, counts, t_pwm, pwm = [], [], [], []
     count = [0] * n
     cmd = [0] * (2 * n + 1)
-    for t, name, v in decode_frames(path, n):
+    for t, name, v in _decoded(frames, db):
         if name in enc_frames:
             for j in enc_frames[name]:
                 count[j] = unwrap_s24(count[j], v[f"Count{j + 1}"])

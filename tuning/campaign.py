@@ -448,7 +448,7 @@ class CampaignSpec:
             raw = file.read_bytes()
             if "joint" in tomllib.loads(raw.decode("utf-8")):  # an arm file, of any joint count
                 system = load_system(file)
-                carried = (plant_params_from_file(file).to_dict() if system.plant_params is not None
+                carried = (system.plant_params.to_dict() if system.plant_params is not None
                            else plant_settings(system.arm))
             else:  # a 2-DOF plant parameter file
                 carried = plant_params_from_file(file).to_dict()
