@@ -245,14 +245,17 @@ def _c_ident(text: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in text).upper()
 
 
-def _c_hook(task, hook: str) -> str:
-    """The board header's ``BOARD_TASK_HOOK_<HOOK>``: the task's C function, or for the inverse dynamics of
-    a task with a model, ``rnea_inverse_dynamics`` on its model block."""
-    name = f"BOARD_TASK_HOOK_{_c_ident(hook)}"
-    if hook == "inverse_dynamics" and task.model_offset >= 0:
-        return (f"#define {name}(p, n, q, qd, qdd, tau) rnea_inverse_dynamics((p) + {task.model_offset}, "
-                "(n), (q), (qd), (qdd), (tau))")
-    return f"#define {name} {C_TASK_HOOKS[task.name][hook]}"
+def _c_hooks(task) -> dict[str, str]:
+    """The board header's ``BOARD_TASK_HOOK_<HOOK>`` line of every hook the task has a C twin for: its own
+    C functions (:data:`C_TASK_HOOKS`), and for a task with a model the inverse dynamics,
+    ``rnea_inverse_dynamics`` on its model block."""
+    own = C_TASK_HOOKS.get(task.name, {})
+    out = {h: f"#define BOARD_TASK_HOOK_{_c_ident(h)} {fn}" for h, fn in own.items()}
+    if task.model_offset >= 0:
+        out["inverse_dynamics"] = ("#define BOARD_TASK_HOOK_INVERSE_DYNAMICS(p, n, q, qd, qdd, tau) "
+                                   f"rnea_inverse_dynamics((p) + {task.model_offset}, (n), (q), (qd), (qdd), "
+                                   "(tau))")
+    return out
 
 
 def _c_feedforward(task, ff_fn: str) -> str:
@@ -326,8 +329,8 @@ def board_header(io: BoardIO, task) -> str:
     if task.name not in C_TASKS:
         raise ValueError(f"task {task.name!r} has no C twin in firmware/c/tasks.c; those with one: "
                          f"{sorted(C_TASKS)}")
-    own = set(C_TASK_HOOKS.get(task.name, {})) | ({"inverse_dynamics"} if task.model_offset >= 0 else set())
-    missing = sorted(set(task.hooks) - own)
+    hooks = _c_hooks(task)
+    missing = sorted(set(task.hooks) - set(hooks))
     if missing:
         raise ValueError(f"task {task.name!r}: the hooks {missing} have no C twin (firmware.peripherals."
                          "C_TASK_HOOKS)")
@@ -383,7 +386,7 @@ def board_header(io: BoardIO, task) -> str:
         f"#define BOARD_TASK_NAME \"{task.name}\"",
         f"#define BOARD_TASK_REFERENCE {ref_fn}",
         _c_feedforward(task, ff_fn),
-        *(_c_hook(task, h) for h in sorted(task.hooks)),
+        *(hooks[h] for h in sorted(task.hooks)),
         f"#define BOARD_TASK_N_TICKS {task.n_ticks}",
         f"#define BOARD_TASK_N_DATA {len(task.data)}",
         "#define BOARD_TASK_DATA_INIT { \\",
