@@ -548,9 +548,8 @@ def tune(controller: str = "pid", arith: str = "fixed", optimizer: str = "pso", 
     if plant_params is None:
         plant_params = PlantParams.default(payload_kg=payload_kg)
     fw = firmware_for(controller, arith, plant_params, firmware_options, task_params)
-    robust = {"payloads": None if payloads is None else [float(m) for m in payloads], "aggregate": aggregate,
-              "perturb": perturb, "perturb_seed": perturb_seed if perturb else 0}  # no draws: no seed
-    robust = robust if any(robust[k] != v for k, v in ROBUST_SETTINGS.items()) else {}
+    robust = _robust_settings(None if payloads is None else [float(m) for m in payloads], aggregate, perturb,
+                             perturb_seed)
     if isinstance(plant_params, ArmModel):
         if robust:
             raise ValueError(f"robust tuning (payloads, perturb) on the {plant_params.n_joints}-joint arm "
@@ -660,18 +659,22 @@ def load_state(out_dir: str | os.PathLike[str]) -> TuneState:
     return state
 
 
+def _robust_settings(payloads: list[float] | None, aggregate: str, perturb: int,
+                    perturb_seed: int) -> dict[str, Any]:
+    """The robust settings a tune records: {} when all are defaults (a plain tune), and the seed of the
+    perturbed draws 0 when there are none (it draws nothing)."""
+    robust = {"payloads": payloads, "aggregate": aggregate, "perturb": perturb,
+              "perturb_seed": perturb_seed if perturb else 0}
+    return robust if any(robust[k] != v for k, v in ROBUST_SETTINGS.items()) else {}
+
+
 def _robust_normalised(settings: dict[str, Any]) -> dict[str, Any]:
-    """Saved settings as :func:`tune` records them now: a perturbed-draw seed without draws is 0, and robust
-    settings that are all defaults are not recorded (a state written before either rule still resumes)."""
+    """Saved settings as :func:`tune` records them now (:func:`_robust_settings`), so that a state written
+    before its rules still resumes."""
     if not all(k in settings for k in ROBUST_SETTINGS):
         return settings
-    out = dict(settings)
-    if not out["perturb"]:
-        out["perturb_seed"] = 0
-    if all(out[k] == v for k, v in ROBUST_SETTINGS.items()):
-        for k in ROBUST_SETTINGS:
-            del out[k]
-    return out
+    rest = {k: v for k, v in settings.items() if k not in ROBUST_SETTINGS}
+    return rest | _robust_settings(*(settings[k] for k in ROBUST_SETTINGS))
 
 
 def resume_tune(out_dir: str | os.PathLike[str], *, callback: Callable[[Progress], Any] | None = None,
