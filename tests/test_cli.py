@@ -282,3 +282,27 @@ def test_simulate_runs_a_three_joint_arm_file(capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["stop_reason"] == "completed" and len(out["max_abs_err_deg"]) == 3
     assert out["options"]["feedforward"] is False and len(out["gains"]) == 9
+
+
+def test_hil_node_plant_reports_the_true_links(monkeypatch, capsys) -> None:
+    """The plant node's summary: its trace has true links but no voltages or measured angles (all NaN, as
+    :func:`hil.canrun.run_node` returns them); the true-link figures are computed from it, not refused."""
+    import numpy as np
+
+    import hil.bus
+    import hil.canrun
+    from hil.canrun import CanRun
+
+    def plant_node(role, fw, gains, pp, seconds, **kw):
+        res = hil.canrun.run_can(fw, gains, pp, seconds, interface="virtual", channel="cli-plant-node")
+        tr = res.trace
+        nan = np.full_like(tr.q_true, np.nan)
+        tr.q_des, tr.q_meas, tr.volts = nan, nan.copy(), nan.copy()
+        return CanRun(res.summary, tr, res.counts)
+
+    monkeypatch.setattr(hil.bus, "check_cross_process", lambda *a: ("socketcan", "vcan0"))
+    monkeypatch.setattr(hil.canrun, "run_node", plant_node)
+    assert main(["hil-node", "plant", "--interface", "socketcan", "--seconds", "0.3", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert set(s["true_link"]) == {"mrse_deg", "mae_deg", "max_abs_err_deg", "rmse_ee_mm", "max_ee_err_mm"}
+    assert all(np.isfinite(s["true_link"]["max_abs_err_deg"]))

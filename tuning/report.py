@@ -62,10 +62,13 @@ def trace_metrics(trace: Trace, plant_params: PlantParams | ArmModel, truth: boo
     """
     arm = arm_of(plant_params)
     q_act = trace.q_true if truth else trace.q_meas
+    # a plant node's trace has no voltages (all NaN: the plant cannot see the ISR's outputs); a trace with
+    # some NaN voltages is still refused by the metrics
+    volts = None if np.isnan(trace.volts).all() else trace.volts
     return compute_metrics(
         trace.q_des, q_act, float(trace.meta.get("dt", plant_params.dt)),
         p_des=end_effector(trace.q_des, arm), p_act=end_effector(q_act, arm),
-        voltage=trace.volts, v_limit=_v_limit(plant_params),
+        voltage=volts, v_limit=_v_limit(plant_params),
     )
 
 
