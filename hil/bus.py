@@ -28,10 +28,15 @@ import can
 
 from hil.names import did_you_mean
 
-__all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES", "VCAN",
-           "VIRTUAL_CHANNEL", "check_cross_process", "install_hint", "link_up", "open_bus", "resolve"]
+__all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES",
+           "UDP_MULTICAST_HOP_LIMIT", "VCAN", "VIRTUAL_CHANNEL", "check_cross_process", "install_hint",
+           "link_up", "open_bus", "resolve"]
 
 VIRTUAL_CHANNEL = "dsptwin"
+#: udp_multicast's IP hop limit (TTL): 0 keeps every frame on this host (ip(7): "0 means restricted to the
+#: same host"; IPv6 likewise, RFC 3493), where python-can's 1 sends it to the local network; the nodes of a
+#: twin run on one machine. Pass ``hop_limit`` to :func:`open_bus` to span hosts.
+UDP_MULTICAST_HOP_LIMIT = 0
 VCAN = "vcan0"
 SYSFS_NET = Path("/sys/class/net")  # where link_up looks for network interfaces
 
@@ -300,6 +305,8 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
         raise BusError(f"interface 'socketcan': {chan!r} exists but is down: sudo ip link set up {chan}")
     if iface in ("socketcan", "virtual"):
         kwargs = {"receive_own_messages": False, **kwargs}
+    elif iface == "udp_multicast":
+        kwargs = {"hop_limit": UDP_MULTICAST_HOP_LIMIT, **kwargs}
     else:
         kwargs = {"bitrate": int(bitrate), **kwargs}
     records: list[logging.LogRecord] = []

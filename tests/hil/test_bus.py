@@ -15,7 +15,7 @@ import can
 import pytest
 
 from hil import bus
-from hil.bus import BusError, check_cross_process, install_hint, open_bus, resolve
+from hil.bus import UDP_MULTICAST_HOP_LIMIT, BusError, check_cross_process, install_hint, open_bus, resolve
 
 ROOT = Path(__file__).resolve().parents[2]
 NO_SOCKETCAN = ("interface 'socketcan': this kernel has no SocketCAN ([Errno 97] Address family not "
@@ -120,6 +120,29 @@ def test_vcan0_up_is_opened_as_before(monkeypatch, sysfs):
     assert opened == [{"interface": "socketcan", "channel": "vcan0", "receive_own_messages": False}]
     assert open_bus("pcan", "PCAN_USBBUS1", 500_000) == "bus"
     assert opened[-1] == {"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 500_000}
+
+
+
+def test_udp_multicast_stays_on_this_host_unless_told(monkeypatch):
+    """Hop limit 0 (TTL 0: the frames never leave the machine) by default; a caller's hop_limit wins."""
+    opened = []
+    monkeypatch.setattr(can, "Bus", lambda **kw: opened.append(kw) or "bus")
+    open_bus("udp_multicast")
+    assert opened[-1]["hop_limit"] == UDP_MULTICAST_HOP_LIMIT == 0
+    open_bus("udp_multicast", hop_limit=2)
+    assert opened[-1]["hop_limit"] == 2
+
+
+def test_udp_multicast_frames_reach_a_second_bus_on_this_host():
+    """Two buses of this process over the loopback's multicast at hop limit 0 (nothing leaves the host)."""
+    a, b = open_bus("udp_multicast"), open_bus("udp_multicast")
+    try:
+        a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
+        got = b.recv(2.0)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
 
 
 # ----------------------------------------------------------------------------- missing packages and drivers
