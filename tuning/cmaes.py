@@ -87,6 +87,7 @@ from tuning.optimizer import (
     saved_array,
     start_run,
 )
+from tuning.surrogate import propose, sample_size
 
 __all__ = ["cmaes", "Parameters", "Distribution", "parameters", "default_population", "mirror", "update"]
 
@@ -234,6 +235,7 @@ def cmaes(
     seed: int | None = None,
     sigma0: float = SIGMA0,
     active: bool = True,
+    surrogate: bool = False,
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -264,6 +266,10 @@ def cmaes(
         Active CMA: the worst ``lambda - mu`` samples shrink the covariance along their steps (negative
         recombination weights, Hansen's tutorial eqs. 49-53, as pycma under nevergrad and the ``cmaes``
         package under optuna do by default); False: positive weights only (this module's first default).
+    surrogate : bool
+        Once per generation, one sample is replaced by the minimiser of a quadratic model of the best
+        points so far (:mod:`tuning.surrogate`, what nevergrad's NGOpt adds to CMA-ES in low dimension),
+        when the model is trusted; it enters the update as an injected solution (its step clipped).
     init_positions : array_like, shape (m, dim), optional
         m <= lambda points inside the bounds (e.g. the starting gains): the first is the mean's start, all
         are evaluated in generation 1. Default: the mean starts at the centre of the box.
@@ -298,17 +304,37 @@ def cmaes(
     par = parameters(dim, lam, active)
     options = dict(population=lam, max_iter=max_iter, sigma0=sigma0, target=target, stall_iter=stall_iter,
                    tol=tol)  # fmt: skip
+    if not isinstance(surrogate, bool):
+        raise ValueError(f"surrogate: expected True or False, got {surrogate!r}")
     if active:  # named only when on: a checkpoint of the positive-weights default before it still resumes
         options["active"] = True
+    if surrogate:  # likewise
+        options["surrogate"] = True
+    k_model = sample_size(dim)
+    elite_u, elite_f = np.zeros((0, dim)), np.zeros(0)  # the k_model best points so far (unit box)
+
+    def remember(X: np.ndarray, costs: np.ndarray) -> None:
+        nonlocal elite_u, elite_f
+        ok = np.isfinite(costs)
+        U = np.concatenate([elite_u, (X[ok] - lo) / width])
+        F = np.concatenate([elite_f, costs[ok]])
+        keep = np.argsort(F, kind="stable")[:k_model]
+        elite_u, elite_f = U[keep], F[keep]
 
     def snapshot() -> dict[str, Any]:
-        return {**dist.state(), "rng": rng.bit_generator.state}
+        extra = {"elite_u": elite_u.copy(), "elite_f": elite_f.copy()} if surrogate else {}
+        return {**dist.state(), "rng": rng.bit_generator.state, **extra}
 
     def sample() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """A generation: the steps Y, the points X in the box, and the B, D they were drawn with."""
         B, D = dist.eig()
         Y = (rng.standard_normal((lam, dim)) * D) @ B.T
         X = np.clip(lo + mirror(dist.m + dist.sigma * Y) * width, lo, hi)
+        proposal = propose(elite_u, elite_f) if surrogate else None
+        if proposal is not None:  # the last sample's place (they are exchangeable)
+            u = np.clip(proposal, 0.0, 1.0)
+            X[-1] = np.clip(lo + u * width, lo, hi)
+            Y[-1] = inject(((u - dist.m) / dist.sigma)[None, :], D, B)[0]
         return Y, X, B, D
 
     tracker.checkpoints("cmaes", seed, options, snapshot)
@@ -321,17 +347,22 @@ def cmaes(
                 X[:n_init] = init
                 Y[:n_init] = inject(((init - lo) / width - dist.m) / dist.sigma, D, B)
             costs = evaluate(X)
+            remember(X, costs)
             dist = update(dist, Y, costs, par)
             stop = tracker.step(X, costs, evaluate.n_evaluations)
         else:
             saved = tracker.restore(resume)
             dist = Distribution.from_state(saved, dim)
             rng.bit_generator.state = saved["rng"]
+            if surrogate:
+                elite_f = saved_array(saved, "elite_f", (-1,)).copy()
+                elite_u = saved_array(saved, "elite_u", (elite_f.size, dim)).copy()
             evaluate.n_evaluations = tracker.n_evaluations
             stop = tracker.resume()
         while stop is None:
             Y, X, _, _ = sample()
             costs = evaluate(X)
+            remember(X, costs)
             dist = update(dist, Y, costs, par)
             stop = tracker.step(X, costs, evaluate.n_evaluations)
     except KeyboardInterrupt as exc:

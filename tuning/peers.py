@@ -372,6 +372,11 @@ OPTIMIZERS: dict[str, OptimizerSpec] = {
        for label, active, sigma0 in (("plain-0.3", False, 0.3), ("plain-0.2", False, 0.2),
                                      ("plain-sixth", False, 1 / 6), ("active-0.3", True, 0.3),
                                      ("active-0.05", True, 0.05))},
+    # with the quadratic surrogate of nevergrad's NGOpt (the peer that won): one proposal per generation
+    **{f"cmaes-surrogate{suffix}": OptimizerSpec(
+        f"ours CMA-ES (active, sigma0 {sigma0:.3g}, mirror, quadratic surrogate)", None,
+        _ours("cmaes", "population", surrogate=True, sigma0=sigma0), False, True)
+       for suffix, sigma0 in (("", 1 / 6), ("-0.05", 0.05))},
     # variants of our PSO (benchmarked on request), to find what closes the gap to the CMA-ES peers
     "pso-ring": OptimizerSpec("ours PSO (constriction, ring k=2)", None,
                               _ours("pso", "n_particles", topology="ring", ring_k=2), False, True),
