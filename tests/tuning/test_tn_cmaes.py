@@ -330,3 +330,31 @@ def test_huge_steps_stay_in_the_box():
     r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=0)
     assert all(box.contains(P).all() for P in rec.populations)
     assert r.best_x[0] == pytest.approx(3.0, abs=1e-9) and r.best_x[1:] == pytest.approx([1.0, 1.0], abs=1e-6)
+
+
+def test_the_update_is_pycmas_given_its_step_size_constants():
+    """pycma (Hansen's reference implementation) as the oracle: fed pycma's own samples and costs for 12
+    generations, our update keeps pycma's mean (to rounding), step size (0.1 %) and covariance (1 %),
+    once our CSA takes pycma's c_sigma and d_sigma (its later revision of the tutorial's; ours are the
+    tutorial's). The optimiser benchmark's CMA-ES peers run pycma; this says their lead over ours at
+    equal budgets is not in the update."""
+    import dataclasses
+
+    cma = pytest.importorskip("cma")  # in the test extra
+    n, lam = 6, 12
+    rs = np.random.RandomState(5)
+    es = cma.CMAEvolutionStrategy(np.full(n, 0.5), 0.05, {"popsize": lam, "verbose": -9, "seed": np.nan,
+                                                          "randn": rs.randn})
+    es.adapt_sigma.initialize(es)
+    par = dataclasses.replace(parameters(n, lam, active=True), c_sigma=es.adapt_sigma.cs,
+                              d_sigma=es.adapt_sigma.damps)
+    ours = Distribution.start(np.full(n, 0.5), 0.05)
+    for _ in range(12):
+        U = np.array(es.ask())
+        costs = FUNCTIONS["rosenbrock"].func(4.0 * U - 2.0)
+        es.tell(list(U), list(costs))
+        ours = update(ours, (U - ours.m) / ours.sigma, costs, par)
+        cov_pycma = es.sigma**2 * np.asarray(es.sm.C)
+        assert np.allclose(ours.m, es.mean, rtol=0, atol=1e-12)
+        assert ours.sigma == pytest.approx(es.sigma, rel=1e-3)
+        assert np.max(np.abs(ours.sigma**2 * ours.C - cov_pycma)) <= 1e-2 * np.max(np.abs(cov_pycma))
