@@ -35,10 +35,16 @@ domain, which did worse on the tuning cost: ``benchmarks/bench_optimizer_peers.p
 
 Bounds: the periodic mirror. The distribution lives in unbounded coordinates; a sample ``u`` is evaluated
 at :func:`mirror` ``(u)`` (identity inside ``[0, 1]``, reflected at the walls, period 2), mapped back onto
-the box, and the update uses the unmirrored sample (the distribution follows its own draws). This is the
-standard genotype-phenotype treatment of box bounds (pycma's default ``BoundTransform``, the same folding
-with quadratic smoothing at the walls), chosen over the alternatives because it keeps the ranking honest
-with nothing to tune:
+the box, and the update uses the unfolded sample (the default: the distribution follows its own draws, the
+genotype-phenotype treatment of pycma's ``BoundTransform``, the same folding with quadratic smoothing at the
+walls) or, with ``lamarckian=True``, the folded point (Lamarckian repair, what nevergrad does with a bounded
+array under its CMA and NGOpt; the mean, a convex combination of evaluated points, then stays in the box).
+The repair is what made nevergrad's CMA beat ours on the tuning cost, whose best gains lie on a wall (joint
+2's integral gain near 0): with it our CMA-ES matches nevergrad's (``benchmarks/bench_optimizer_peers.py``,
+README). It is not the default because its folded steps look short to the step-size control: near a wall
+sigma collapses, and a wall optimum with a curved valley beside it (``tests/tuning/test_tn_cmaes.py``) is
+never reached, where the unfolded distribution drifts past the wall and folds onto it exactly. Folding was
+chosen over the alternatives because it keeps the ranking honest with nothing to tune:
 
 - clipping alone maps every point beyond a wall onto it, a plateau on which the mean drifts out of the box;
   repairing by clipping needs a penalty with adaptive weights (Hansen et al. 2009) whose scale must follow
@@ -236,6 +242,7 @@ def cmaes(
     sigma0: float = SIGMA0,
     active: bool = True,
     surrogate: bool = False,
+    lamarckian: bool = False,
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -266,6 +273,10 @@ def cmaes(
         Active CMA: the worst ``lambda - mu`` samples shrink the covariance along their steps (negative
         recombination weights, Hansen's tutorial eqs. 49-53, as pycma under nevergrad and the ``cmaes``
         package under optuna do by default); False: positive weights only (this module's first default).
+    lamarckian : bool
+        The update takes each sample as evaluated, folded into the box (Lamarckian repair, what nevergrad
+        does with a bounded array: on the tuning cost it matches nevergrad's CMA, but it can stall on an
+        optimum on a wall, module docstring); False (default): the unfolded sample.
     surrogate : bool
         Once per generation, one sample is replaced by the minimiser of a quadratic model of the best
         points so far (:mod:`tuning.surrogate`, what nevergrad's NGOpt adds to CMA-ES in low dimension),
@@ -310,6 +321,10 @@ def cmaes(
         options["active"] = True
     if surrogate:  # likewise
         options["surrogate"] = True
+    if not isinstance(lamarckian, bool):
+        raise ValueError(f"lamarckian: expected True or False, got {lamarckian!r}")
+    if lamarckian:  # named only when on, so the checkpoints of runs before the option still resume
+        options["lamarckian"] = True
     k_model = sample_size(dim)
     elite_u, elite_f = np.zeros((0, dim)), np.zeros(0)  # the k_model best points so far (unit box)
 
@@ -329,7 +344,10 @@ def cmaes(
         """A generation: the steps Y, the points X in the box, and the B, D they were drawn with."""
         B, D = dist.eig()
         Y = (rng.standard_normal((lam, dim)) * D) @ B.T
-        X = np.clip(lo + mirror(dist.m + dist.sigma * Y) * width, lo, hi)
+        U = mirror(dist.m + dist.sigma * Y)
+        if lamarckian:  # the distribution learns from the points evaluated
+            Y = (U - dist.m) / dist.sigma
+        X = np.clip(lo + U * width, lo, hi)
         proposal = propose(elite_u, elite_f) if surrogate else None
         if proposal is not None:  # the last sample's place (they are exchangeable)
             u = np.clip(proposal, 0.0, 1.0)

@@ -47,6 +47,31 @@ def test_stays_in_bounds_and_reaches_the_corner(seed):
     check_in_bounds(partial(cmaes, max_iter=200), seed)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_repaired_distribution_closes_on_the_corner_from_inside(seed):
+    """Lamarckian repair: every point in the box, the corner optimum approached from inside, to 1 % of the
+    box in 200 generations (the unrepaired distribution drifts beyond the walls and folds onto them
+    exactly, test_stays_in_bounds_and_reaches_the_corner)."""
+    rec = Recorder(lambda X: -np.sum(X, axis=1))
+    box = Bounds([-2.0, 0.0], [1.0, 0.5])
+    r = cmaes(rec, box, max_iter=200, seed=seed, lamarckian=True)
+    assert all(box.contains(P).all() for P in rec.populations)
+    assert np.all(box.hi - r.best_x <= 1e-2 * box.width)
+
+
+def test_the_repaired_mean_is_a_convex_combination_of_evaluated_points():
+    """With the folded steps, the new mean is the weighted mean of the mu best folded points: in the box."""
+    rng = np.random.default_rng(8)
+    par = parameters(3, 10, active=True)
+    dist = Distribution.start(np.array([0.95, 0.02, 0.5]), 0.4)
+    U = mirror(dist.m + dist.sigma * rng.standard_normal((10, 3)))
+    costs = rng.uniform(size=10)
+    new = update(dist, (U - dist.m) / dist.sigma, costs, par)
+    best = np.argsort(costs, kind="stable")[: par.mu]
+    assert np.allclose(new.m, par.weights @ U[best], rtol=0, atol=1e-15)
+    assert np.all((new.m >= 0) & (new.m <= 1))
+
+
 def test_result_is_the_best_point_evaluated():
     check_best_is_best_seen(RUN)
 
@@ -330,6 +355,19 @@ def test_huge_steps_stay_in_the_box():
     r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=0)
     assert all(box.contains(P).all() for P in rec.populations)
     assert r.best_x[0] == pytest.approx(3.0, abs=1e-9) and r.best_x[1:] == pytest.approx([1.0, 1.0], abs=1e-6)
+
+
+def test_the_repaired_distribution_stalls_beside_a_wall_optimum():
+    """Why Lamarckian repair is not the default: on the same cost, its folded steps shrink sigma at the
+    wall, and the run stalls in Rosenbrock's valley beside it (1000 generations do no better than 300)."""
+    box = Bounds([-1.0, -2.0, -2.0], [3.0, 2.0, 2.0])
+
+    def cost(X):
+        return -np.abs(X[:, 0]) + rosenbrock(np.column_stack([X[:, 1], X[:, 2]]))
+
+    short, long = (cmaes(cost, box, sigma0=1.0, max_iter=n, seed=0, lamarckian=True) for n in (300, 1000))
+    assert short.best_x[0] == pytest.approx(3.0, abs=1e-3)  # the wall is approached from inside
+    assert long.best_cost == short.best_cost > -3.0 + 0.1  # the valley's minimum, -3 at (1, 1), is not
 
 
 def test_the_update_is_pycmas_given_its_step_size_constants():
