@@ -13,9 +13,9 @@ only within one run of this script, the machine is shared). Below it, each of ou
 the two samples of final costs. The seed-to-seed spread is wide (an IQR of about 1 % of the cost), so ten
 seeds resolve differences of the medians of about 1 % only: run 30 seeds to compare optimisers that close.
 
-The cost is deterministic, so a run is a function of (optimiser, seed, budget, horizon): ``--load`` reads the
-``--json`` files of earlier invocations (more seeds, other optimisers) and tabulates them together; a run
-present in two files must agree, or the command refuses.
+The cost is deterministic, so a run is a function of (optimiser, seed, budget, population, horizon):
+``--load`` reads the ``--json`` files of earlier invocations (more seeds, other optimisers) and tabulates
+them together; a run present in two files must agree, or the command refuses.
 
 ``--seconds`` shortens the task horizon (cheaper, but a different cost: the full task is 28 s); the header
 of the output says which horizon the figures are for.
@@ -136,8 +136,11 @@ def load_runs(paths: list[Path]) -> tuple[dict, dict[str, list[dict]]]:
         for name, recs in data["runs"].items():
             if name not in OPTIMIZERS:
                 raise SystemExit(f"--load: {path} has optimiser {name!r}, not one of {list(OPTIMIZERS)}")
-            if labels.get(name) != OPTIMIZERS[name].label:  # a name whose settings have changed since
-                raise SystemExit(f"--load: {path} ran {name!r} as {labels.get(name)!r}; it is now "
+            if name not in labels:
+                raise SystemExit(f"--load: {path} was written before the files recorded each optimiser's "
+                                 f"settings; run it again")
+            if labels[name] != OPTIMIZERS[name].label:  # a name whose settings have changed since
+                raise SystemExit(f"--load: {path} ran {name!r} as {labels[name]!r}; it is now "
                                  f"{OPTIMIZERS[name].label!r}")
             for rec in recs:
                 old = merged.setdefault(name, {}).get(rec["seed"])

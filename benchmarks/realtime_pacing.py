@@ -16,14 +16,17 @@ fractions and the median p99s over the repetitions, with their ratios. Overrun a
 of each per value and round, so that every value sees the same host load); ``--host-study`` compares host
 settings on the floor: the default, the process pinned to one CPU, a 1 ns timer slack.
 
-One process only: two processes (one node each, :func:`hil.canrun.run_node`) need a bus between processes,
-``vcan0`` (a kernel module) or python-can's ``udp_multicast`` interface (which needs ``msgpack``); neither is
-available on the machine this was written on, so there is no ``--two-process`` option yet.
+``--two-process`` runs the loop as two processes instead, one node each (``dsptwin hil-node firmware`` and
+``dsptwin hil-node plant``, :func:`hil.canrun.run_node`), over python-can's ``udp_multicast`` interface at hop
+limit 0 (:data:`hil.bus.UDP_MULTICAST_HOP_LIMIT`: the frames stay on this host; the kernel here has no
+vcan). The plant node paces the loop, so its pacing is the loop's; the floors are measured by this process
+before and after, as for one process.
 
 Usage::
 
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3
     python benchmarks/realtime_pacing.py --seconds 10 --policy skip --rt-priority 50
+    python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process
     python benchmarks/realtime_pacing.py --spin-study --seconds 2 --repeat 5
     python benchmarks/realtime_pacing.py --host-study --seconds 2 --repeat 5
 """
@@ -35,10 +38,13 @@ import contextlib
 import ctypes
 import functools
 import inspect
+import json
 import math
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -85,6 +91,55 @@ def run_loop(fw: object, seconds: float, **options: object) -> dict:
     return {**res.summary["pacing"], "ticks": res.summary["ticks"]}
 
 
+TWO_PROCESS_CHANNEL = "239.74.163.9"
+"""The multicast group of ``--two-process`` (not python-can's default: a run beside other users of it)."""
+
+
+def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None = None) -> dict:
+    """The realtime loop as two ``dsptwin hil-node`` processes over udp_multicast; the plant's pacing.
+
+    Each node writes to its own temporary files (a node's output never fills a pipe nobody reads); a node
+    that fails stops the benchmark with its last error lines, and the firmware is killed and reaped if it
+    outlives the plant.
+    """
+    common = [sys.executable, "-m", "dsptwin.cli", "hil-node", "--mode", "realtime", "--interface",
+              "udp_multicast", "--channel", TWO_PROCESS_CHANNEL, "--seconds", f"{seconds:g}", "--json",
+              "--overrun-policy", overrun_policy, "--overrun-budget", str(BUDGET), "--host-floor", "0"]
+    if rt_priority is not None:
+        common += ["--rt-priority", str(rt_priority)]
+    path = [str(ROOT), *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = {role: (open(Path(tmp) / f"{role}.out", "w+"), open(Path(tmp) / f"{role}.err", "w+"))
+               for role in ("firmware", "plant")}
+        try:
+            firmware = subprocess.Popen([*common[:4], "firmware", *common[4:]], stdout=out["firmware"][0],
+                                        stderr=out["firmware"][1], env=env)
+            try:
+                plant = subprocess.run([*common[:4], "plant", *common[4:]], stdout=out["plant"][0],
+                                       stderr=out["plant"][1], env=env, timeout=seconds + 120)
+                firmware.wait(timeout=60)
+            finally:
+                if firmware.poll() is None:
+                    firmware.kill()
+                    firmware.wait()
+            text = {}
+            for role, (o, e) in out.items():
+                o.seek(0)
+                e.seek(0)
+                text[role] = (o.read(), e.read())
+        finally:
+            for o, e in out.values():
+                o.close()
+                e.close()
+    for role, code in (("plant", plant.returncode), ("firmware", firmware.returncode)):
+        if code != 0:
+            err = text[role][1].strip()[-400:]
+            raise SystemExit(f"two-process run: the {role} node exited {code}: {err}")
+    summary = json.loads(text["plant"][0].strip().splitlines()[-1])
+    return {**summary["pacing"], "ticks": summary["ticks"]}
+
+
 def ratio(a: float, b: float) -> float:
     """``a / b``; inf when only ``b`` is 0, 1 when both are."""
     if b > 0:
@@ -102,17 +157,25 @@ def line(name: str, s: dict) -> str:
     return text
 
 
-def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None) -> None:
+def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None,
+            two_process: bool = False) -> None:
     """Floor, loop, floor for each policy and repetition; ratios per run and pooled."""
     fw = make_firmware("pid", "fixed")
-    run_loop(fw, 0.2)  # warm-up: JIT caches, imports, the bus
+    if two_process:
+        run_two_process(0.2, policies[0])  # warm-up: the nodes' caches
+        loop_of = run_two_process
+        where = "two processes over udp_multicast (hop limit 0)"
+    else:
+        run_loop(fw, 0.2)  # warm-up: JIT caches, imports, the bus
+        loop_of = functools.partial(run_loop, fw)
+        where = "one process over the virtual bus"
     pooled: dict[str, dict[str, list]] = {p: {"floor": [], "loop": []} for p in policies}
-    print(f"{seconds:g} s per run, period 1 ms, spin_s {SPIN_S * 1e6:.0f} us, pid/fixed over the virtual "
-          f"bus, rt_priority {rt_priority}")
+    print(f"{seconds:g} s per run, period 1 ms, spin_s {SPIN_S * 1e6:.0f} us, pid/fixed, {where}, "
+          f"rt_priority {rt_priority}")
     for r in range(repeat):
         for policy in policies:
             before = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
-            loop = run_loop(fw, seconds, overrun_policy=policy, rt_priority=rt_priority)
+            loop = loop_of(seconds, overrun_policy=policy, rt_priority=rt_priority)
             after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
             floor_frac = (before["overrun_fraction"] + after["overrun_fraction"]) / 2
             floor_p99 = (before["lateness_p99_us"] + after["lateness_p99_us"]) / 2
@@ -218,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spin-study", action="store_true", help="compare spin_s values (floor and loop)")
     ap.add_argument("--spins", type=float, nargs="+", default=[0.0, 1e-4, 3e-4, 6e-4, 1e-3],
                     help="spin_s values of --spin-study (s)")
+    ap.add_argument("--two-process", action="store_true",
+                    help="the loop as two hil-node processes over udp_multicast (hop limit 0: this host)")
     ap.add_argument("--host-study", action="store_true",
                     help="compare host settings on the floor (pinning, timer slack, switch interval)")
     a = ap.parse_args(argv)
@@ -234,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         for p in policies:
             host_study(p, a.seconds, a.repeat)
     else:
-        compare(policies, a.seconds, a.repeat, a.rt_priority)
+        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process)
     print(f"({time.perf_counter() - t:.0f} s)")
     return 0
 

@@ -286,9 +286,10 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     interface, channel : str
         See :func:`resolve`.
     bitrate : int
-        Bit rate for real adapters (ignored by vcan and virtual), 10 kbit/s .. 1 Mbit/s.
+        Bit rate for real adapters (not passed to vcan, virtual and udp_multicast), 10 kbit/s .. 1 Mbit/s.
     **kwargs
-        Passed to ``can.Bus`` (e.g. adapter options).
+        Passed to ``can.Bus`` (e.g. adapter options); udp_multicast's ``hop_limit`` defaults to
+        :data:`UDP_MULTICAST_HOP_LIMIT` (0: the frames stay on this host).
 
     Raises
     ------

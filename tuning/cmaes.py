@@ -21,7 +21,7 @@ B^T`` (eigendecomposition) and fresh ``z_k ~ N(0, I)`` for ``k = 1 .. lambda``::
     p_c <- (1 - c_c) p_c + h_sigma sqrt(c_c (2 - c_c) mu_eff) <y>_w
     C <- (1 - c_1 - c_mu sum_i w_i + c_1 (1 - h_sigma) c_c (2 - c_c)) C + c_1 p_c p_c^T
          + c_mu sum_{i <= lambda} w_i^o y_{i:lambda} y_{i:lambda}^T
-    sigma <- sigma exp((c_sigma / d_sigma) (|p_sigma| / E|N(0, I)| - 1))
+    sigma <- sigma exp((c_sigma / d_sigma) (|p_sigma| / E|N(0, I)| - 1))   (the exponent clipped to [-1, 1])
 
 with the tutorial's defaults (:func:`parameters`, Table 1): ``lambda = 4 + floor(3 ln n)``, ``mu =
 floor(lambda / 2)``, ``w_i`` proportional to ``ln((lambda + 1) / 2) - ln i`` (the positive ones summing to
@@ -42,9 +42,10 @@ array under its CMA and NGOpt; the mean, a convex combination of evaluated point
 The repair is what made nevergrad's CMA beat ours on the tuning cost, whose best gains lie on a wall (joint
 2's integral gain near 0): with it our CMA-ES matches nevergrad's (``benchmarks/bench_optimizer_peers.py``,
 README). It is not the default because its folded steps look short to the step-size control: near a wall
-sigma collapses, and a wall optimum with a curved valley beside it (``tests/tuning/test_tn_cmaes.py``) is
-never reached, where the unfolded distribution drifts past the wall and folds onto it exactly. Folding was
-chosen over the alternatives because it keeps the ranking honest with nothing to tune:
+sigma shrinks early, and beside a wall optimum with a curved valley (``tests/tuning/test_tn_cmaes.py``) a
+run needs several times the generations of the unfolded distribution, which drifts past the wall and folds
+onto it exactly.
+Folding was chosen over the alternatives because it keeps the ranking honest with nothing to tune:
 
 - clipping alone maps every point beyond a wall onto it, a plateau on which the mean drifts out of the box;
   repairing by clipping needs a penalty with adaptive weights (Hansen et al. 2009) whose scale must follow
@@ -95,7 +96,8 @@ from tuning.optimizer import (
 )
 from tuning.surrogate import propose, sample_size
 
-__all__ = ["cmaes", "Parameters", "Distribution", "parameters", "default_population", "mirror", "update"]
+__all__ = ["cmaes", "Parameters", "Distribution", "parameters", "default_population", "mirror",
+           "nearest_image", "update"]
 
 SIGMA0 = 1.0 / 6.0  # initial step size, as a fraction of the box (unit-box coordinates)
 
@@ -195,6 +197,15 @@ def mirror(U: np.ndarray) -> np.ndarray:
     return np.where(t > 1.0, 2.0 - t, t)
 
 
+def nearest_image(u: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The point nearest ``m``, per coordinate, that :func:`mirror` folds onto ``u`` (in [0, 1]): one of
+    ``u + 2k`` and ``2k - u``. A point injected into an unfolded distribution whose mean lies beyond a wall
+    enters the update as that image, the step the distribution would have drawn to reach it."""
+    shifted = u + 2.0 * np.round((m - u) / 2.0)
+    reflected = 2.0 * np.round((m + u) / 2.0) - u
+    return np.where(np.abs(shifted - m) <= np.abs(reflected - m), shifted, reflected)
+
+
 def inject(Y: np.ndarray, D: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Clip injected steps ``Y`` (rows) to Mahalanobis norm ``sqrt(n) + 2 n / (n + 2)`` (Hansen 2011)."""
     n = Y.shape[1]
@@ -228,7 +239,10 @@ def update(dist: Distribution, Y: np.ndarray, costs: np.ndarray, par: Parameters
         keep -= par.c_mu * float(par.neg_weights.sum())
     C = keep * dist.C + par.c_1 * np.outer(p_c, p_c) + par.c_mu * rank_mu
     C = (C + C.T) / 2.0
-    sigma = dist.sigma * math.exp((c_s / par.d_sigma) * (norm_ps / par.chi_n - 1.0))
+    # |log change| <= 1 per generation (pycma's max_delta_log_sigma): a covariance grown ill-conditioned
+    # over hundreds of generations can make |p_sigma| huge, and exp() overflow
+    step = (c_s / par.d_sigma) * (norm_ps / par.chi_n - 1.0)
+    sigma = dist.sigma * math.exp(min(1.0, max(-1.0, step)))
     return Distribution(m, sigma, C, p_sigma, p_c, g)
 
 
@@ -273,14 +287,14 @@ def cmaes(
         Active CMA: the worst ``lambda - mu`` samples shrink the covariance along their steps (negative
         recombination weights, Hansen's tutorial eqs. 49-53, as pycma under nevergrad and the ``cmaes``
         package under optuna do by default); False: positive weights only (this module's first default).
-    lamarckian : bool
-        The update takes each sample as evaluated, folded into the box (Lamarckian repair, what nevergrad
-        does with a bounded array: on the tuning cost it matches nevergrad's CMA, but it can stall on an
-        optimum on a wall, module docstring); False (default): the unfolded sample.
     surrogate : bool
         Once per generation, one sample is replaced by the minimiser of a quadratic model of the best
         points so far (:mod:`tuning.surrogate`, what nevergrad's NGOpt adds to CMA-ES in low dimension),
         when the model is trusted; it enters the update as an injected solution (its step clipped).
+    lamarckian : bool
+        The update takes each sample as evaluated, folded into the box (Lamarckian repair, what nevergrad
+        does with a bounded array: on the tuning cost it matches nevergrad's CMA, but it is slow beside an
+        optimum on a wall, module docstring); False (default): the unfolded sample.
     init_positions : array_like, shape (m, dim), optional
         m <= lambda points inside the bounds (e.g. the starting gains): the first is the mean's start, all
         are evaluated in generation 1. Default: the mean starts at the centre of the box.
@@ -310,19 +324,16 @@ def cmaes(
     init = X0[:n_init].copy()  # validated by start_run, exactly as given
     evaluate = PopulationEvaluator(cost, dim, executor=executor, map=map, n_chunks=n_chunks)
     lo, hi, width = b.lo, b.hi, b.width
-    if not isinstance(active, bool):
-        raise ValueError(f"active: expected True or False, got {active!r}")
+    for name, flag in (("active", active), ("surrogate", surrogate), ("lamarckian", lamarckian)):
+        if not isinstance(flag, bool):
+            raise ValueError(f"{name}: expected True or False, got {flag!r}")
     par = parameters(dim, lam, active)
     options = dict(population=lam, max_iter=max_iter, sigma0=sigma0, target=target, stall_iter=stall_iter,
                    tol=tol)  # fmt: skip
-    if not isinstance(surrogate, bool):
-        raise ValueError(f"surrogate: expected True or False, got {surrogate!r}")
     if active:  # named only when on: a checkpoint of the positive-weights default before it still resumes
         options["active"] = True
     if surrogate:  # likewise
         options["surrogate"] = True
-    if not isinstance(lamarckian, bool):
-        raise ValueError(f"lamarckian: expected True or False, got {lamarckian!r}")
     if lamarckian:  # named only when on, so the checkpoints of runs before the option still resume
         options["lamarckian"] = True
     k_model = sample_size(dim)
@@ -352,7 +363,7 @@ def cmaes(
         if proposal is not None:  # the last sample's place (they are exchangeable)
             u = np.clip(proposal, 0.0, 1.0)
             X[-1] = np.clip(lo + u * width, lo, hi)
-            Y[-1] = inject(((u - dist.m) / dist.sigma)[None, :], D, B)[0]
+            Y[-1] = inject(((nearest_image(u, dist.m) - dist.m) / dist.sigma)[None, :], D, B)[0]
         return Y, X, B, D
 
     tracker.checkpoints("cmaes", seed, options, snapshot)

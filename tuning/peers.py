@@ -364,7 +364,7 @@ OPTIMIZERS: dict[str, OptimizerSpec] = {
     "cmaes": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror)", None, _ours("cmaes", "population"),
                            False),
     # with the Lamarckian repair of nevergrad's bounded arrays (its CMA and NGOpt): the update takes the
-    # folded points (not the default: it stalls on a wall optimum, tuning.cmaes)
+    # folded points (not the default: it is slow beside a wall optimum, tuning.cmaes)
     **{f"cmaes-lamarck{suffix}": OptimizerSpec(
         f"ours CMA-ES (active, sigma0 {sigma0:.3g}, mirror, Lamarckian)", None,
         _ours("cmaes", "population", sigma0=sigma0, lamarckian=True), False, True)

@@ -46,7 +46,8 @@ def _v_limit(plant_params: PlantParams | ArmModel) -> float:
     return plant_params.motors[0].V_supply
 
 
-def trace_metrics(trace: Trace, plant_params: PlantParams | ArmModel, truth: bool = False) -> TrackingMetrics:
+def trace_metrics(trace: Trace, plant_params: PlantParams | ArmModel, truth: bool = False,
+                  voltages: bool = True) -> TrackingMetrics:
     """All tracking metrics of a recorded run.
 
     Parameters
@@ -59,22 +60,23 @@ def trace_metrics(trace: Trace, plant_params: PlantParams | ArmModel, truth: boo
         False (default, the study's definition): joint errors against the angles the firmware measured from
         its encoders. True: against the true link angles, which also see the backlash and compliance of a
         gear whose encoder sits on the motor shaft.
+    voltages : bool
+        Also the voltage figures (peak, saturation, chattering); False for a trace without voltages (a
+        plant node's: the plant cannot see the ISR's outputs).
     """
     arm = arm_of(plant_params)
     q_act = trace.q_true if truth else trace.q_meas
-    # a plant node's trace has no voltages (all NaN: the plant cannot see the ISR's outputs); a trace with
-    # some NaN voltages is still refused by the metrics
-    volts = None if np.isnan(trace.volts).all() else trace.volts
     return compute_metrics(
         trace.q_des, q_act, float(trace.meta.get("dt", plant_params.dt)),
         p_des=end_effector(trace.q_des, arm), p_act=end_effector(q_act, arm),
-        voltage=volts, v_limit=_v_limit(plant_params),
+        voltage=trace.volts if voltages else None, v_limit=_v_limit(plant_params),
     )
 
 
 def true_link_summary(trace: Trace, plant_params: PlantParams | ArmModel) -> dict[str, Any]:
-    """The main figures against the true link angles (what the encoders cannot see)."""
-    m = trace_metrics(trace, plant_params, truth=True)
+    """The main figures against the true link angles (what the encoders cannot see); the trace's voltages
+    are not used (a plant node's trace has none)."""
+    m = trace_metrics(trace, plant_params, truth=True, voltages=False)
     return {"mrse_deg": m.mrse_deg, "mae_deg": m.mae_deg, "max_abs_err_deg": m.max_abs_err_deg,
             "rmse_ee_mm": m.rmse_ee_mm, "max_ee_err_mm": m.max_ee_err_mm}
 

@@ -9,11 +9,12 @@ idea, as used here:
    degenerate).
 2. Fit ``q(z) = c + b.z + sum_{i <= j} a_ij z_i z_j`` in coordinates centred on the points' mean and scaled
    by their spread, with the costs normalised to [0, 1].
-3. Trust the model only if it ranks the ``k`` points exactly as the cost does (nevergrad's test).
+3. Trust the model only if it ranks the ``k`` points strictly as the cost does (nevergrad's test; with as
+   many points as coefficients the model interpolates them, so this refuses ties and degenerate designs).
 4. Minimise it inside the box the ``k`` points span (a trust region: the model is an interpolant, not to
    be extrapolated), from the best point, by L-BFGS-B with the exact gradient.
 5. Propose the minimiser only if the model predicts it better than the best point, and it is not one of
-   the points already seen.
+   the ``k`` points.
 
 Where nevergrad minimises the model without bounds (Powell from the points' centre, its proposal then
 clipped to the search box) this keeps it inside the points' box: an indefinite quadratic has no finite
@@ -48,7 +49,7 @@ def propose(points: np.ndarray, costs: np.ndarray) -> np.ndarray | None:
     points : ndarray, shape (m, n)
         Evaluated points (any coordinates; the optimisers pass the unit box), m >= :func:`sample_size` (n).
     costs : ndarray, shape (m,)
-        Their finite costs.
+        Their costs, finite.
 
     Returns
     -------
@@ -56,10 +57,19 @@ def propose(points: np.ndarray, costs: np.ndarray) -> np.ndarray | None:
         A point inside the box the best ``sample_size(n)`` points span, predicted better than the best of
         them; None when there are too few points, the costs are all equal, the model misranks the points,
         or it predicts no improvement.
+
+    Raises
+    ------
+    ValueError
+        Points not a 2-D array, or costs not one finite value per point.
     """
     X = np.asarray(points, dtype=np.float64)
     f = np.asarray(costs, dtype=np.float64)
+    if X.ndim != 2:
+        raise ValueError(f"points: expected shape (m, n), got {X.shape}")
     m, n = X.shape
+    if f.shape != (m,) or not np.all(np.isfinite(f)):
+        raise ValueError(f"costs: expected {m} finite values for the {m} points, got shape {f.shape}")
     k = sample_size(n)
     if m < k:
         return None

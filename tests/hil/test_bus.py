@@ -122,7 +122,6 @@ def test_vcan0_up_is_opened_as_before(monkeypatch, sysfs):
     assert opened[-1] == {"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 500_000}
 
 
-
 def test_udp_multicast_stays_on_this_host_unless_told(monkeypatch):
     """Hop limit 0 (TTL 0: the frames never leave the machine) by default; a caller's hop_limit wins."""
     opened = []

@@ -108,3 +108,20 @@ def test_two_processes_a_dying_peer_is_detected(tmp_path: Path, dying: str) -> N
     delay = t_exit - (t_dead if t_dead is not None else t_exit)
     print(f"{dying} exited; {survivor} exited {delay:.2f} s later (peer timeout {peer_timeout} s)")
     assert delay < peer_timeout + 10.0
+
+
+def test_the_cli_nodes_over_vcan0_report_their_sides(tmp_path: Path) -> None:
+    """``dsptwin hil-node`` firmware and plant in two processes: both exit 0 with their JSON summaries, the
+    firmware's with the study's metrics, the plant's with the true links (it once failed at the end of
+    every run on its trace's missing voltages)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    base = [sys.executable, "-m", "dsptwin.cli", "hil-node", "--seconds", "0.2", "--interface", "socketcan",
+            "--channel", VCAN, "--startup-timeout", "120", "--peer-timeout", "10", "--json"]
+    procs = {role: subprocess.Popen([*base, role], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True) for role in ("firmware", "plant")}
+    outs = {role: p.communicate(timeout=600) for role, p in procs.items()}
+    for role, p in procs.items():
+        assert p.returncode == 0, outs[role][1]
+    firmware, plant = (json.loads(outs[r][0].strip().splitlines()[-1]) for r in ("firmware", "plant"))
+    assert firmware["ticks"] == plant["ticks"] == 200 and "mrse_deg" in firmware
+    assert np.all(np.isfinite(plant["true_link"]["max_abs_err_deg"]))

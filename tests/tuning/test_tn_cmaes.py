@@ -24,7 +24,16 @@ from test_tn_sso import (
 )
 
 from tuning.benchfuncs import FUNCTIONS, rastrigin, rosenbrock, sphere
-from tuning.cmaes import Distribution, cmaes, default_population, inject, mirror, parameters, update
+from tuning.cmaes import (
+    Distribution,
+    cmaes,
+    default_population,
+    inject,
+    mirror,
+    nearest_image,
+    parameters,
+    update,
+)
 from tuning.optimizer import Bounds, Interrupted, minimize
 
 RUN = partial(cmaes, population=8, max_iter=15)
@@ -57,6 +66,7 @@ def test_the_repaired_distribution_closes_on_the_corner_from_inside(seed):
     r = cmaes(rec, box, max_iter=200, seed=seed, lamarckian=True)
     assert all(box.contains(P).all() for P in rec.populations)
     assert np.all(box.hi - r.best_x <= 1e-2 * box.width)
+    assert np.all(box.hi - r.best_x > 0)  # from inside: the walls themselves are not reached
 
 
 def test_the_repaired_mean_is_a_convex_combination_of_evaluated_points():
@@ -105,6 +115,9 @@ def test_settings_are_validated():
             cmaes(sphere, BOX3, max_iter=3, sigma0=value)
     with pytest.raises(ValueError, match="init_positions: 10 rows for a population of 9; at most population"):
         cmaes(sphere, BOX3, population=9, init_positions=np.zeros((10, 3)))
+    for flag in ("active", "surrogate", "lamarckian"):
+        with pytest.raises(ValueError, match=f"{flag}: expected True or False, got 1"):
+            cmaes(sphere, BOX3, max_iter=3, **{flag: 1})
 
 
 def test_resume_refuses_another_sigma0_or_population():
@@ -357,17 +370,33 @@ def test_huge_steps_stay_in_the_box():
     assert r.best_x[0] == pytest.approx(3.0, abs=1e-9) and r.best_x[1:] == pytest.approx([1.0, 1.0], abs=1e-6)
 
 
-def test_the_repaired_distribution_stalls_beside_a_wall_optimum():
-    """Why Lamarckian repair is not the default: on the same cost, its folded steps shrink sigma at the
-    wall, and the run stalls in Rosenbrock's valley beside it (1000 generations do no better than 300)."""
+def test_the_repaired_distribution_is_slow_beside_a_wall_optimum():
+    """Why Lamarckian repair is not the default: on the same cost its folded steps shrink sigma at the
+    wall, and after 300 generations it is still short of the optimum the unfolded default has found to
+    rounding (it gets there by 1000). 1000 generations of the default run to the end: the step size's
+    log change is bounded (the covariance, ill-conditioned by then, once overflowed exp())."""
     box = Bounds([-1.0, -2.0, -2.0], [3.0, 2.0, 2.0])
 
     def cost(X):
         return -np.abs(X[:, 0]) + rosenbrock(np.column_stack([X[:, 1], X[:, 2]]))
 
-    short, long = (cmaes(cost, box, sigma0=1.0, max_iter=n, seed=0, lamarckian=True) for n in (300, 1000))
-    assert short.best_x[0] == pytest.approx(3.0, abs=1e-3)  # the wall is approached from inside
-    assert long.best_cost == short.best_cost > -3.0 + 0.1  # the valley's minimum, -3 at (1, 1), is not
+    repaired = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0, lamarckian=True)
+    unfolded = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0)
+    assert unfolded.best_cost == pytest.approx(-3.0, abs=1e-9) and repaired.best_cost > -3.0 + 0.1
+    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0, lamarckian=True).best_cost < -3.0 + 1e-3
+    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0).n_iterations == 1000
+
+
+def test_nearest_image_folds_onto_the_point_and_is_nearest_the_mean():
+    rng = np.random.default_rng(9)
+    u = rng.uniform(0.0, 1.0, (200, 3))
+    m = rng.uniform(-4.0, 5.0, (200, 3))
+    img = nearest_image(u, m)
+    assert np.allclose(mirror(img), u, rtol=0, atol=1e-12)
+    for k in range(-4, 6):  # no other image of u is nearer the mean
+        for other in (u + 2 * k, 2 * k - u):
+            assert np.all(np.abs(img - m) <= np.abs(other - m) + 1e-12)
+    assert np.array_equal(nearest_image(u, u), u)  # a mean inside: the point itself
 
 
 def test_the_update_is_pycmas_given_its_step_size_constants():

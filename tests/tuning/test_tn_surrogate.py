@@ -7,7 +7,7 @@ from functools import partial
 
 import numpy as np
 import pytest
-from test_tn_sso import BOX4, check_resume, check_same_seed
+from test_tn_sso import check_resume, check_same_seed
 
 from tuning.benchfuncs import rastrigin
 from tuning.cmaes import cmaes
@@ -42,7 +42,7 @@ def test_the_proposal_stays_in_the_box_of_the_best_points():
     assert bowl(x[None, :])[0] < bowl(X).min()
 
 
-@pytest.mark.parametrize("case", ["too few", "flat", "misranked"])
+@pytest.mark.parametrize("case", ["too few", "flat", "ties"])
 def test_an_untrustworthy_model_proposes_nothing(case):
     rng = np.random.default_rng(3)
     X = rng.uniform(0.0, 1.0, (40, 4))
@@ -50,7 +50,7 @@ def test_an_untrustworthy_model_proposes_nothing(case):
         assert propose(X[: sample_size(4) - 1], bowl(X[: sample_size(4) - 1])) is None
     elif case == "flat":
         assert propose(X, np.ones(40)) is None
-    else:  # a cost no quadratic ranks: the k best get ties the model cannot order strictly
+    else:  # ties among the k best: the interpolant cannot order them strictly
         f = np.round(rastrigin(4.0 * X), 0)
         assert propose(X, f) is None
 
@@ -90,6 +90,9 @@ def test_interrupt_and_resume_give_the_uninterrupted_run(k):
     check_resume(RUN, k, 12)
 
 
-def test_settings_are_validated():
-    with pytest.raises(ValueError, match="surrogate: expected True or False, got 1"):
-        cmaes(bowl, BOX4, surrogate=1)
+def test_bad_points_are_refused_with_their_shapes():
+    X = np.zeros((30, 4))
+    with pytest.raises(ValueError, match=r"expected 30 finite values for the 30 points, got shape \(29"):
+        propose(X, np.zeros(29))
+    with pytest.raises(ValueError, match="costs: expected 30 finite values"):
+        propose(X, np.full(30, np.nan))
