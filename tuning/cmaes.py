@@ -35,16 +35,17 @@ domain, which did worse on the tuning cost: ``benchmarks/bench_optimizer_peers.p
 
 Bounds: the periodic mirror. The distribution lives in unbounded coordinates; a sample ``u`` is evaluated
 at :func:`mirror` ``(u)`` (identity inside ``[0, 1]``, reflected at the walls, period 2), mapped back onto
-the box, and the update uses the unfolded sample (the default: the distribution follows its own draws, the
-genotype-phenotype treatment of pycma's ``BoundTransform``, the same folding with quadratic smoothing at the
-walls) or, with ``lamarckian=True``, the folded point (Lamarckian repair, what nevergrad does with a bounded
-array under its CMA and NGOpt; the mean, a convex combination of evaluated points, then stays in the box).
-The repair is what made nevergrad's CMA beat ours on the tuning cost, whose best gains lie on a wall (joint
-2's integral gain near 0): with it our CMA-ES matches nevergrad's (``benchmarks/bench_optimizer_peers.py``,
-README). It is not the default because its folded steps look short to the step-size control: near a wall
-sigma shrinks early, and beside a wall optimum with a curved valley (``tests/tuning/test_tn_cmaes.py``) a
-run needs several times the generations of the unfolded distribution, which drifts past the wall and folds
-onto it exactly.
+the box, and the update uses the folded point (``lamarckian=True``, the default: Lamarckian repair, what
+nevergrad does with a bounded array under its CMA and NGOpt; the mean, a convex combination of evaluated
+points, then stays in the box) or the unfolded sample (``lamarckian=False``: the distribution follows its
+own draws, the genotype-phenotype treatment of pycma's ``BoundTransform``, the same folding with quadratic
+smoothing at the walls; this module's default before). The repair is what made nevergrad's CMA beat ours
+on the tuning cost, whose best gains lie on a wall (joint 2's integral gain near 0): with it our CMA-ES
+matches nevergrad's, 2.4 % below the unfolded one over 30 seeds (``benchmarks/bench_optimizer_peers.py``,
+README). Its price: folded steps look short to the step-size control, so near a wall sigma shrinks early,
+and beside a wall optimum with a curved valley (``tests/tuning/test_tn_cmaes.py``) a run needs several
+times the generations of the unfolded distribution, which drifts past the wall and folds onto it exactly;
+for long runs on such costs, ``lamarckian=False``.
 Folding was chosen over the alternatives because it keeps the ranking honest with nothing to tune:
 
 - clipping alone maps every point beyond a wall onto it, a plateau on which the mean drifts out of the box;
@@ -256,7 +257,7 @@ def cmaes(
     sigma0: float = SIGMA0,
     active: bool = True,
     surrogate: bool = False,
-    lamarckian: bool = False,
+    lamarckian: bool = True,
     target: float | None = None,
     stall_iter: int | None = None,
     tol: float = 0.0,
@@ -292,9 +293,9 @@ def cmaes(
         points so far (:mod:`tuning.surrogate`, what nevergrad's NGOpt adds to CMA-ES in low dimension),
         when the model is trusted; it enters the update as an injected solution (its step clipped).
     lamarckian : bool
-        The update takes each sample as evaluated, folded into the box (Lamarckian repair, what nevergrad
-        does with a bounded array: on the tuning cost it matches nevergrad's CMA, but it is slow beside an
-        optimum on a wall, module docstring); False (default): the unfolded sample.
+        True (default): the update takes each sample as evaluated, folded into the box (Lamarckian repair,
+        what nevergrad does with a bounded array; on the tuning cost it matches nevergrad's CMA, but it is
+        slow beside an optimum on a wall, module docstring); False: the unfolded sample.
     init_positions : array_like, shape (m, dim), optional
         m <= lambda points inside the bounds (e.g. the starting gains): the first is the mean's start, all
         are evaluated in generation 1. Default: the mean starts at the centre of the box.
@@ -334,7 +335,7 @@ def cmaes(
         options["active"] = True
     if surrogate:  # likewise
         options["surrogate"] = True
-    if lamarckian:  # named only when on, so the checkpoints of runs before the option still resume
+    if lamarckian:  # named only when on: a checkpoint of an unfolded run resumes with lamarckian=False
         options["lamarckian"] = True
     k_model = sample_size(dim)
     elite_u, elite_f = np.zeros((0, dim)), np.zeros(0)  # the k_model best points so far (unit box)

@@ -361,27 +361,27 @@ OPTIMIZERS: dict[str, OptimizerSpec] = {
     "de": OptimizerSpec("ours DE (best1bin 0.8/0.7)", None, _ours("de", "population"), False),
     "ga": OptimizerSpec("ours GA", None, _ours("ga", "population", per_iteration=False), False),
     # ours, adopted from the peers that won (issue 13): lambda = the population, active CMA, sigma0 1/6
-    "cmaes": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror)", None, _ours("cmaes", "population"),
-                           False),
-    # with the Lamarckian repair of nevergrad's bounded arrays (its CMA and NGOpt): the update takes the
-    # folded points (not the default: it is slow beside a wall optimum, tuning.cmaes)
-    **{f"cmaes-lamarck{suffix}": OptimizerSpec(
-        f"ours CMA-ES (active, sigma0 {sigma0:.3g}, mirror, Lamarckian)", None,
-        _ours("cmaes", "population", sigma0=sigma0, lamarckian=True), False, True)
-       for suffix, sigma0 in (("", 1 / 6), ("-0.05", 0.05))},
-    # the variants it was chosen from: the tutorial's positive weights and sigma0 of 0.2-0.3 of the range,
-    # and nevergrad's start (pycma's sigma0 0.3 in its standardised space, where a bounded Array is 6 sigmas
-    # wide: 0.05 of the range)
+    "cmaes": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror, Lamarckian)", None,
+                           _ours("cmaes", "population"), False),
+    # its Lamarckian repair (the update takes the folded points) came from nevergrad's bounded arrays, under
+    # its CMA and NGOpt; without it (the default before), and with nevergrad's sigma0
+    "cmaes-unfolded": OptimizerSpec("ours CMA-ES (active, sigma0 1/6, mirror)", None,
+                                    _ours("cmaes", "population", lamarckian=False), False, True),
+    "cmaes-lamarck-0.05": OptimizerSpec("ours CMA-ES (active, sigma0 0.05, mirror, Lamarckian)", None,
+                                        _ours("cmaes", "population", sigma0=0.05), False, True),
+    # the variants it was chosen from (unfolded): the tutorial's positive weights and sigma0 of 0.2-0.3 of
+    # the range, and nevergrad's start (pycma's sigma0 0.3 in its standardised space, where a bounded Array
+    # is 6 sigmas wide: 0.05 of the range)
     **{f"cmaes-{label}": OptimizerSpec(
         f"ours CMA-ES ({'active' if active else 'positive weights'}, sigma0 {sigma0:.3g}, mirror)", None,
-        _ours("cmaes", "population", active=active, sigma0=sigma0), False, True)
+        _ours("cmaes", "population", active=active, sigma0=sigma0, lamarckian=False), False, True)
        for label, active, sigma0 in (("plain-0.3", False, 0.3), ("plain-0.2", False, 0.2),
                                      ("plain-sixth", False, 1 / 6), ("active-0.3", True, 0.3),
                                      ("active-0.05", True, 0.05))},
-    # with the quadratic surrogate of nevergrad's NGOpt: one proposal per generation
+    # with the quadratic surrogate of nevergrad's NGOpt (unfolded): one proposal per generation
     **{f"cmaes-surrogate{suffix}": OptimizerSpec(
         f"ours CMA-ES (active, sigma0 {sigma0:.3g}, mirror, quadratic surrogate)", None,
-        _ours("cmaes", "population", surrogate=True, sigma0=sigma0), False, True)
+        _ours("cmaes", "population", surrogate=True, sigma0=sigma0, lamarckian=False), False, True)
        for suffix, sigma0 in (("", 1 / 6), ("-0.05", 0.05))},
     # variants of our PSO (benchmarked on request), to find what closes the gap to the CMA-ES peers
     "pso-ring": OptimizerSpec("ours PSO (constriction, ring k=2)", None,

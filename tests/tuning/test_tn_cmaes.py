@@ -52,8 +52,8 @@ def test_executor_and_map_give_the_serial_run():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_stays_in_bounds_and_reaches_the_corner(seed):
-    # 200 generations: the corner optimum is approached to the last ulp, so the walls are hit exactly
-    check_in_bounds(partial(cmaes, max_iter=200), seed)
+    # unfolded, 200 generations approach the corner optimum to the last ulp, so the walls are hit exactly
+    check_in_bounds(partial(cmaes, max_iter=200, lamarckian=False), seed)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -141,6 +141,19 @@ def test_a_positive_weights_run_resumes_as_a_checkpoint_of_that_default_did():
     assert "active" not in info.value.result.state["options"]
     again = RUN(rastrigin, BOX4, seed=3, active=False, sigma0=0.3, resume=info.value.result.state)
     assert same_run(again, whole)
+
+
+def test_an_unfolded_checkpoint_resumes_only_unfolded():
+    """A checkpoint of a run without the repair (lamarckian=False, or before the option) is refused under
+    the default, naming the switch, and resumes to the uninterrupted run with lamarckian=False."""
+    whole = RUN(rastrigin, BOX4, seed=3, lamarckian=False)
+    with pytest.raises(Interrupted) as info:
+        RUN(rastrigin, BOX4, seed=3, lamarckian=False, callback=_stop_after(4))
+    state = info.value.result.state
+    assert "lamarckian" not in state["options"]
+    with pytest.raises(ValueError, match=r"resume: lamarckian = True differs from the saved run's '\(not"):
+        RUN(rastrigin, BOX4, seed=3, resume=state)
+    assert same_run(RUN(rastrigin, BOX4, seed=3, lamarckian=False, resume=state), whole)
 
 
 def test_one_cost_call_of_lambda_rows_per_generation_default_lambda():
@@ -362,29 +375,29 @@ def test_the_state_is_plain_data_and_refuses_a_bad_one():
 
 
 def test_huge_steps_stay_in_the_box():
-    # sigma0 = 1 on a cost that favours the walls: the mirror folds far samples back in
+    # sigma0 = 1 on a cost that favours the walls: the mirror folds far samples back in (unfolded update)
     rec = Recorder(lambda X: -np.abs(X[:, 0]) + rosenbrock(np.column_stack([X[:, 1], X[:, 2]])))
     box = Bounds([-1.0, -2.0, -2.0], [3.0, 2.0, 2.0])
-    r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=0)
+    r = cmaes(rec, box, sigma0=1.0, max_iter=300, seed=0, lamarckian=False)
     assert all(box.contains(P).all() for P in rec.populations)
     assert r.best_x[0] == pytest.approx(3.0, abs=1e-9) and r.best_x[1:] == pytest.approx([1.0, 1.0], abs=1e-6)
 
 
-def test_the_repaired_distribution_is_slow_beside_a_wall_optimum():
-    """Why Lamarckian repair is not the default: on the same cost its folded steps shrink sigma at the
-    wall, and after 300 generations it is still short of the optimum the unfolded default has found to
-    rounding (it gets there by 1000). 1000 generations of the default run to the end: the step size's
-    log change is bounded (the covariance, ill-conditioned by then, once overflowed exp())."""
+def test_the_repair_is_slow_beside_a_wall_optimum():
+    """The price of the Lamarckian repair (the default): on the same cost its folded steps shrink sigma at
+    the wall, and after 300 generations it is still short of the optimum the unfolded update has found to
+    rounding (it gets there by 1000). 1000 unfolded generations run to the end: the step size's log
+    change is bounded (the covariance, ill-conditioned by then, once overflowed exp())."""
     box = Bounds([-1.0, -2.0, -2.0], [3.0, 2.0, 2.0])
 
     def cost(X):
         return -np.abs(X[:, 0]) + rosenbrock(np.column_stack([X[:, 1], X[:, 2]]))
 
-    repaired = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0, lamarckian=True)
-    unfolded = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0)
+    repaired = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0)
+    unfolded = cmaes(cost, box, sigma0=1.0, max_iter=300, seed=0, lamarckian=False)
     assert unfolded.best_cost == pytest.approx(-3.0, abs=1e-9) and repaired.best_cost > -3.0 + 0.1
-    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0, lamarckian=True).best_cost < -3.0 + 1e-3
-    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0).n_iterations == 1000
+    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0).best_cost < -3.0 + 1e-3
+    assert cmaes(cost, box, sigma0=1.0, max_iter=1000, seed=0, lamarckian=False).n_iterations == 1000
 
 
 def test_nearest_image_folds_onto_the_point_and_is_nearest_the_mean():
