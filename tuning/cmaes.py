@@ -54,7 +54,8 @@ Folding was chosen over the alternatives because it keeps the ranking honest wit
 - resampling until feasible biases the distribution away from the walls, where an optimum may lie, and
   costs an unbounded number of draws (the ``cmaes`` package under optuna's sampler resamples, then clips).
 
-Every evaluated point lies in the box; an optimum on a wall is approached from both sides of the fold.
+Every evaluated point lies in the box. An optimum on a wall is approached from inside with the repair, and
+from both sides of the fold without it.
 
 Starting gains, ``init_positions``: besides the mean's start, its rows replace the first samples of
 generation 1 and are evaluated as given; their steps ``y = (u - m) / sigma`` enter the update clipped in
@@ -377,7 +378,8 @@ def cmaes(
                 X[:n_init] = init
                 Y[:n_init] = inject(((init - lo) / width - dist.m) / dist.sigma, D, B)
             costs = evaluate(X)
-            remember(X, costs)
+            if surrogate:
+                remember(X, costs)
             dist = update(dist, Y, costs, par)
             stop = tracker.step(X, costs, evaluate.n_evaluations)
         else:
@@ -392,7 +394,8 @@ def cmaes(
         while stop is None:
             Y, X, _, _ = sample()
             costs = evaluate(X)
-            remember(X, costs)
+            if surrogate:
+                remember(X, costs)
             dist = update(dist, Y, costs, par)
             stop = tracker.step(X, costs, evaluate.n_evaluations)
     except KeyboardInterrupt as exc:
