@@ -109,34 +109,26 @@ def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None
         common += ["--rt-priority", str(rt_priority)]
     path = [str(ROOT), *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
-    with tempfile.TemporaryDirectory() as tmp:
-        out = {role: (open(Path(tmp) / f"{role}.out", "w+"), open(Path(tmp) / f"{role}.err", "w+"))
-               for role in ("firmware", "plant")}
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as files:
+        out = {(role, kind): files.enter_context(open(Path(tmp) / f"{role}.{kind}", "w"))
+               for role in ("firmware", "plant") for kind in ("out", "err")}
+        firmware = subprocess.Popen([*common[:4], "firmware", *common[4:]], stdout=out["firmware", "out"],
+                                    stderr=out["firmware", "err"], env=env)
         try:
-            firmware = subprocess.Popen([*common[:4], "firmware", *common[4:]], stdout=out["firmware"][0],
-                                        stderr=out["firmware"][1], env=env)
-            try:
-                plant = subprocess.run([*common[:4], "plant", *common[4:]], stdout=out["plant"][0],
-                                       stderr=out["plant"][1], env=env, timeout=seconds + 120)
-                firmware.wait(timeout=60)
-            finally:
-                if firmware.poll() is None:
-                    firmware.kill()
-                    firmware.wait()
-            text = {}
-            for role, (o, e) in out.items():
-                o.seek(0)
-                e.seek(0)
-                text[role] = (o.read(), e.read())
+            plant = subprocess.run([*common[:4], "plant", *common[4:]], stdout=out["plant", "out"],
+                                   stderr=out["plant", "err"], env=env, timeout=seconds + 120)
+            firmware.wait(timeout=60)
         finally:
-            for o, e in out.values():
-                o.close()
-                e.close()
+            if firmware.poll() is None:
+                firmware.kill()
+                firmware.wait()
+        files.close()  # flushed: the nodes have exited
+        text = {key: (Path(tmp) / f"{key[0]}.{key[1]}").read_text() for key in out}
     for role, code in (("plant", plant.returncode), ("firmware", firmware.returncode)):
         if code != 0:
-            err = text[role][1].strip()[-400:]
+            err = text[role, "err"].strip()[-400:]
             raise SystemExit(f"two-process run: the {role} node exited {code}: {err}")
-    summary = json.loads(text["plant"][0].strip().splitlines()[-1])
+    summary = json.loads(text["plant", "out"].strip().splitlines()[-1])
     return {**summary["pacing"], "ticks": summary["ticks"]}
 
 

@@ -83,8 +83,9 @@ def propose(points: np.ndarray, costs: np.ndarray) -> np.ndarray | None:
         return None
     Z = (X - centre) / scale
     y = (f - f[0]) / (f[-1] - f[0])
-    coef, *_ = np.linalg.lstsq(_features(Z), y, rcond=None)
-    fitted = _features(Z) @ coef
+    design = _features(Z)
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    fitted = design @ coef
     if not np.all(np.diff(fitted) > 0.0):  # the model must rank the points as the cost does
         return None
     b = coef[1 : n + 1]
