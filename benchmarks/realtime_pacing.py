@@ -17,16 +17,22 @@ of each per value and round, so that every value sees the same host load); ``--h
 settings on the floor: the default, the process pinned to one CPU, a 1 ns timer slack.
 
 ``--two-process`` runs the loop as two processes instead, one node each (``dsptwin hil-node firmware`` and
-``dsptwin hil-node plant``, :func:`hil.canrun.run_node`), over python-can's ``udp_multicast`` interface at hop
-limit 0 (:data:`hil.bus.UDP_MULTICAST_HOP_LIMIT`: the frames stay on this host; the kernel here has no
-vcan). The plant node paces the loop, so its pacing is the loop's; the floors are measured by this process
-before and after, as for one process.
+``dsptwin hil-node plant``, :func:`hil.canrun.run_node`), over ``--transport``: the twin's ``hostcan``
+(:mod:`hil.hostcan`, the default) or python-can's ``udp_multicast`` at hop limit 0
+(:data:`hil.bus.UDP_MULTICAST_HOP_LIMIT`); both keep the frames on this host (the kernel here has no vcan).
+The plant node paces the loop, so its pacing is the loop's; the floors are measured by this process before
+and after, as for one process.
+
+``--transport-study`` measures what a transport alone costs a two-process loop: this process paces a bare
+ping-pong (one frame out per tick, wait for a second process's echo) on the same pacer, between floors, per
+transport and round; the round trip is the tick's work.
 
 Usage::
 
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3
     python benchmarks/realtime_pacing.py --seconds 10 --policy skip --rt-priority 50
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process
+    python benchmarks/realtime_pacing.py --transport-study --seconds 10 --repeat 2
     python benchmarks/realtime_pacing.py --spin-study --seconds 2 --repeat 5
     python benchmarks/realtime_pacing.py --host-study --seconds 2 --repeat 5
 """
@@ -49,13 +55,16 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import can
+
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
 from firmware.registry import make_firmware  # noqa: E402
 from hil import canrun  # noqa: E402
-from hil.pacing import OVERRUN_POLICIES, SPIN_S, measure_host_floor  # noqa: E402
+from hil.bus import open_bus  # noqa: E402
+from hil.pacing import OVERRUN_POLICIES, SPIN_S, Realtime, measure_host_floor  # noqa: E402
 
 BUDGET = 10**9
 """Overrun budget of the loop runs: never stop on overload, measure."""
@@ -92,23 +101,26 @@ def run_loop(fw: object, seconds: float, **options: object) -> dict:
 
 
 TWO_PROCESS_CHANNEL = "239.74.163.9"
-"""The multicast group of ``--two-process`` (not python-can's default: a run beside other users of it)."""
+"""The multicast group of ``--two-process`` (not a default group: a run beside other users of it)."""
+TRANSPORTS = ("hostcan", "udp_multicast")
+"""The same-host buses of ``--two-process`` and ``--transport-study``; the first is the default."""
+PING_ID, ECHO_ID, STOP_ID = 0x10, 0x20, 0x7FF
 
 
-def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None = None) -> dict:
-    """The realtime loop as two ``dsptwin hil-node`` processes over udp_multicast; the plant's pacing.
+def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None = None,
+                    transport: str = TRANSPORTS[0]) -> dict:
+    """The realtime loop as two ``dsptwin hil-node`` processes over ``transport``; the plant's pacing.
 
     Each node writes to its own temporary files (a node's output never fills a pipe nobody reads); a node
     that fails stops the benchmark with its last error lines, and the firmware is killed and reaped if it
     outlives the plant.
     """
     common = [sys.executable, "-m", "dsptwin.cli", "hil-node", "--mode", "realtime", "--interface",
-              "udp_multicast", "--channel", TWO_PROCESS_CHANNEL, "--seconds", f"{seconds:g}", "--json",
+              transport, "--channel", TWO_PROCESS_CHANNEL, "--seconds", f"{seconds:g}", "--json",
               "--overrun-policy", overrun_policy, "--overrun-budget", str(BUDGET), "--host-floor", "0"]
     if rt_priority is not None:
         common += ["--rt-priority", str(rt_priority)]
-    path = [str(ROOT), *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p)]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    env = _child_env()
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as files:
         out = {(role, kind): files.enter_context(open(Path(tmp) / f"{role}.{kind}", "w"))
                for role in ("firmware", "plant") for kind in ("out", "err")}
@@ -132,6 +144,96 @@ def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None
     return {**summary["pacing"], "ticks": summary["ticks"]}
 
 
+def _child_env() -> dict[str, str]:
+    """This environment, with the project first on the children's import path."""
+    path = [str(ROOT), *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p)]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+
+
+def echo(transport: str, channel: str, idle_s: float = 10.0) -> int:
+    """The second process of ``--transport-study``: answer each ping frame with an echo frame, until the stop
+    frame or ``idle_s`` of silence."""
+    bus = open_bus(transport, channel)
+    try:
+        while (msg := bus.recv(idle_s)) is not None and msg.arbitration_id != STOP_ID:
+            if msg.arbitration_id == PING_ID:
+                bus.send(can.Message(arbitration_id=ECHO_ID, data=msg.data, is_extended_id=False))
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def run_ping_pong(seconds: float, transport: str, overrun_policy: str,
+                  rt_priority: int | None = None) -> dict:
+    """A bare paced ping-pong with an :func:`echo` process: per tick one frame out and its echo back (waited
+    for up to half a period); the pacer's summary, with ``lost`` echoes."""
+    channel = TWO_PROCESS_CHANNEL
+    child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", transport, channel],
+                             env=_child_env())
+    bus = open_bus(transport, channel)
+    try:
+        ping = can.Message(arbitration_id=PING_ID, data=bytes(8), is_extended_id=False)
+        deadline = time.perf_counter() + 30.0
+        while True:  # the echo process is up when it answers
+            bus.send(ping)
+            msg = bus.recv(0.1)
+            if msg is not None and msg.arbitration_id == ECHO_ID:
+                break
+            if time.perf_counter() > deadline or child.poll() is not None:
+                raise SystemExit(f"ping-pong over {transport}: the echo process never answered")
+        while bus.recv(0.05) is not None:  # the start-up's extra echoes
+            pass
+        n = max(1, round(seconds / 1e-3))
+        pacer = Realtime(n, 1e-3, overrun_budget=n, rt_priority=rt_priority, overrun_policy=overrun_policy)
+        lost = 0
+        pacer.start()
+        try:
+            for k in range(n):
+                pacer.wait(k)
+                bus.send(ping)
+                while (msg := bus.recv(5e-4)) is not None and msg.arbitration_id != ECHO_ID:
+                    pass
+                lost += msg is None
+                pacer.done(k)
+        finally:
+            pacer.stop()
+        bus.send(can.Message(arbitration_id=STOP_ID, is_extended_id=False))
+    finally:
+        bus.shutdown()
+        try:
+            child.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    return {**pacer.summary(pacer.ticks), "ticks": pacer.ticks, "lost": lost}
+
+
+def transport_study(policy: str, seconds: float, repeat: int, rt_priority: int | None = None) -> None:
+    """Floor, ping-pong, floor per transport, interleaved round by round; ratios pooled."""
+    rows: dict[str, dict[str, list]] = {t: {"floor": [], "loop": []} for t in TRANSPORTS}
+    for r in range(repeat):
+        for transport in TRANSPORTS:
+            before = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
+            pp = run_ping_pong(seconds, transport, policy, rt_priority)
+            after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
+            print(f"[{r + 1}/{repeat}] {transport}: lost echoes {pp['lost']}")
+            print(line("floor before", before))
+            print(line("ping-pong", pp))
+            print(line("floor after", after))
+            rows[transport]["floor"] += [before, after]
+            rows[transport]["loop"].append(pp)
+    print(f"transport study, {policy}, {repeat} x {seconds:g} s: a bare two-process ping-pong on the pacer "
+          "(work = round trip; overrun %: pooled)")
+    for transport, runs in rows.items():
+        fl, lp = runs["floor"], runs["loop"]
+        f_frac = sum(s["overruns"] for s in fl) / sum(s["ticks"] for s in fl)
+        l_frac = sum(s["overruns"] for s in lp) / sum(s["ticks"] for s in lp)
+        print(f"  {transport:<14} floor {100 * f_frac:5.3f} % | ping-pong {100 * l_frac:5.3f} %, ratio "
+              f"{ratio(l_frac, f_frac):5.2f} (<= {TARGET_OVERRUN_RATIO}) | round trip p50 "
+              f"{statistics.median(s['work_p50_us'] for s in lp):4.0f} us, p99 "
+              f"{statistics.median(s['work_p99_us'] for s in lp):4.0f} us")
+
+
 def ratio(a: float, b: float) -> float:
     """``a / b``; inf when only ``b`` is 0, 1 when both are."""
     if b > 0:
@@ -150,13 +252,13 @@ def line(name: str, s: dict) -> str:
 
 
 def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None,
-            two_process: bool = False) -> None:
+            two_process: bool = False, transport: str = TRANSPORTS[0]) -> None:
     """Floor, loop, floor for each policy and repetition; ratios per run and pooled."""
     fw = make_firmware("pid", "fixed")
     if two_process:
-        run_two_process(0.2, policies[0])  # warm-up: the nodes' caches
-        loop_of = run_two_process
-        where = "two processes over udp_multicast (hop limit 0)"
+        run_two_process(0.2, policies[0], transport=transport)  # warm-up: the nodes' caches
+        loop_of = functools.partial(run_two_process, transport=transport)
+        where = f"two processes over {transport} (this host only)"
     else:
         run_loop(fw, 0.2)  # warm-up: JIT caches, imports, the bus
         loop_of = functools.partial(run_loop, fw)
@@ -274,10 +376,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spins", type=float, nargs="+", default=[0.0, 1e-4, 3e-4, 6e-4, 1e-3],
                     help="spin_s values of --spin-study (s)")
     ap.add_argument("--two-process", action="store_true",
-                    help="the loop as two hil-node processes over udp_multicast (hop limit 0: this host)")
+                    help="the loop as two hil-node processes over --transport (this host only)")
+    ap.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
+                    help="the bus of --two-process (default %(default)s)")
+    ap.add_argument("--transport-study", action="store_true",
+                    help="compare the transports on a bare two-process ping-pong against the floor")
+    ap.add_argument("--echo", nargs=2, metavar=("TRANSPORT", "CHANNEL"), help=argparse.SUPPRESS)
     ap.add_argument("--host-study", action="store_true",
                     help="compare host settings on the floor (pinning, timer slack, switch interval)")
     a = ap.parse_args(argv)
+    if a.echo:
+        return echo(*a.echo)
     if not (math.isfinite(a.seconds) and a.seconds >= 0.01):
         ap.error(f"--seconds = {a.seconds!r}: must be a finite number >= 0.01 s")
     if a.repeat < 1:
@@ -290,8 +399,11 @@ def main(argv: list[str] | None = None) -> int:
     elif a.host_study:
         for p in policies:
             host_study(p, a.seconds, a.repeat)
+    elif a.transport_study:
+        for p in policies:
+            transport_study(p, a.seconds, a.repeat, a.rt_priority)
     else:
-        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process)
+        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport)
     print(f"({time.perf_counter() - t:.0f} s)")
     return 0
 

@@ -828,7 +828,7 @@ def build_parser() -> argparse.ArgumentParser:
         "hil-node", help="run one node (firmware or plant) on a CAN bus",
         formatter_class=_HelpFormatter,
         description="Run one node of the HIL loop in this process; the other runs in another process or "
-                    "on real hardware on the same bus (socketcan, udp_multicast, or an adapter: not "
+                    "on real hardware on the same bus (socketcan, hostcan, udp_multicast, or an adapter: not "
                     "python-can's in-process virtual bus). A node whose peer is silent for --peer-timeout "
                     "puts the drive in its safe state and exits with code 3.",
         epilog="example (two terminals):\n"

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import can
 
+from hil.hostcan import DEFAULT_GROUP as HOSTCAN_GROUP
 from hil.names import did_you_mean
 
 __all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES",
@@ -75,7 +76,7 @@ IN_PROCESS_INTERFACES = frozenset({"virtual"})  # buses that only reach other bu
 
 _CROSS_PROCESS_ADVICE = (
     "--interface socketcan --channel vcan0 (scripts/setup_vcan.sh brings vcan0 up, on a kernel with vcan) "
-    "or --interface udp_multicast (any kernel, needs msgpack)")
+    "or --interface hostcan (several processes of this host, any kernel)")
 
 
 class BusError(ValueError):
@@ -101,6 +102,8 @@ def _default_channel(interface: str) -> str | None:
         from can.interfaces.udp_multicast import UdpMulticastBus
 
         return UdpMulticastBus.DEFAULT_GROUP_IPv4
+    if interface == "hostcan":
+        return HOSTCAN_GROUP
     return {"socketcan": VCAN, "virtual": VIRTUAL_CHANNEL}.get(interface)
 
 
@@ -242,16 +245,17 @@ def _unavailable(iface: str, exc: BaseException, notes: list[str]) -> str:
         reason = "; ".join(notes) or f"{type(exc).__name__}: {exc}"
     todo = install_hint(iface) or "see python-can's page on this interface for what it needs"
     if iface == "udp_multicast":
-        other = "or, on a kernel with vcan, use --interface socketcan --channel vcan0 (scripts/setup_vcan.sh)"
+        other = ("or use --interface hostcan (this host, no package needed) or, on a kernel with vcan, "
+                 "--interface socketcan --channel vcan0 (scripts/setup_vcan.sh)")
     else:
-        other = "to simulate without an adapter use --interface virtual (one process) or udp_multicast " \
-                "(several processes)"
+        other = "to simulate without an adapter use --interface virtual (one process) or hostcan " \
+                "(several processes of this host)"
     return f"interface {iface!r} is not available here ({reason}): {todo}; {other}"
 
 
 def _no_socketcan(exc: OSError) -> str:
     return (f"interface 'socketcan': this kernel has no SocketCAN ({exc}): use --interface virtual for one "
-            f"process (dsptwin hil) or --interface udp_multicast for several processes (dsptwin hil-node); "
+            f"process (dsptwin hil) or --interface hostcan for several processes (dsptwin hil-node); "
             f"on a machine whose kernel has vcan, scripts/setup_vcan.sh brings vcan0 up")
 
 
@@ -286,7 +290,8 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     interface, channel : str
         See :func:`resolve`.
     bitrate : int
-        Bit rate for real adapters (not passed to vcan, virtual and udp_multicast), 10 kbit/s .. 1 Mbit/s.
+        Bit rate for real adapters (not passed to vcan, virtual, hostcan and udp_multicast), 10 kbit/s ..
+        1 Mbit/s.
     **kwargs
         Passed to ``can.Bus`` (e.g. adapter options); udp_multicast's ``hop_limit`` defaults to
         :data:`UDP_MULTICAST_HOP_LIMIT` (0: the frames stay on this host).
@@ -304,7 +309,7 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     iface, chan = resolve(interface, channel)
     if iface == "socketcan" and (SYSFS_NET / chan).exists() and not link_up(chan):
         raise BusError(f"interface 'socketcan': {chan!r} exists but is down: sudo ip link set up {chan}")
-    if iface in ("socketcan", "virtual"):
+    if iface in ("socketcan", "virtual", "hostcan"):
         kwargs = {"receive_own_messages": False, **kwargs}
     elif iface == "udp_multicast":
         kwargs = {"hop_limit": UDP_MULTICAST_HOP_LIMIT, **kwargs}

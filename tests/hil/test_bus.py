@@ -20,10 +20,10 @@ from hil.bus import UDP_MULTICAST_HOP_LIMIT, BusError, check_cross_process, inst
 ROOT = Path(__file__).resolve().parents[2]
 NO_SOCKETCAN = ("interface 'socketcan': this kernel has no SocketCAN ([Errno 97] Address family not "
                 "supported by protocol): use --interface virtual for one process (dsptwin hil) or "
-                "--interface udp_multicast for several processes (dsptwin hil-node); on a machine whose "
+                "--interface hostcan for several processes (dsptwin hil-node); on a machine whose "
                 "kernel has vcan, scripts/setup_vcan.sh brings vcan0 up")
-SIMULATE = ("to simulate without an adapter use --interface virtual (one process) or udp_multicast "
-            "(several processes)")
+SIMULATE = ("to simulate without an adapter use --interface virtual (one process) or hostcan "
+            "(several processes of this host)")
 
 
 def _kernel_has_socketcan() -> bool:
@@ -149,8 +149,9 @@ def test_udp_multicast_frames_reach_a_second_bus_on_this_host():
     "interface, channel, exc, log, message",
     [
         ("udp_multicast", None, can.CanInterfaceNotImplementedError("msgpack not installed"), None,
-         "interface 'udp_multicast' is not available here (msgpack not installed): pip install msgpack; or, "
-         "on a kernel with vcan, use --interface socketcan --channel vcan0 (scripts/setup_vcan.sh)"),
+         "interface 'udp_multicast' is not available here (msgpack not installed): pip install msgpack; or "
+         "use --interface hostcan (this host, no package needed) or, on a kernel with vcan, --interface "
+         "socketcan --channel vcan0 (scripts/setup_vcan.sh)"),
         ("serial", "/dev/ttyUSB0", can.CanInterfaceNotImplementedError("the serial module is not installed"),
          ("can.serial", "You won't be able to use the serial can backend without the `pyserial` package"),
          f"interface 'serial' is not available here (the serial module is not installed): pip install "
@@ -315,7 +316,8 @@ def test_the_virtual_bus_is_refused_for_one_node_per_process(sysfs):
         "interface 'virtual' is python-can's virtual bus, which only connects buses of one process: a node "
         "in another process would never hear this one. For one node per process use --interface socketcan "
         "--channel vcan0 (scripts/setup_vcan.sh brings vcan0 up, on a kernel with vcan) or --interface "
-        "udp_multicast (any kernel, needs msgpack); or run both nodes in one process with 'dsptwin hil'")
+        "hostcan (several processes of this host, any kernel); or run both nodes in one process with "
+        "'dsptwin hil'")
     with pytest.raises(BusError) as exc:
         check_cross_process("auto")  # the README's two-process example on a machine without vcan0
     assert str(exc.value).startswith("interface 'auto' found no vcan0 that is up and fell back to "

@@ -1,0 +1,173 @@
+"""The ``hostcan`` bus: frames between buses of this host, exactly, never back to their sender.
+
+Every bus here is opened in this process (multicast at TTL 0 on the loopback: nothing leaves the machine).
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware.registry import make_firmware
+from hil.bus import BusError, open_bus, resolve
+from hil.canrun import run_can
+from hil.hostcan import DEFAULT_GROUP, DEFAULT_PORT, HostCanBus
+
+GROUP = "239.74.163.201"  # not the default: a run of the CLI beside the tests never hears them
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+@pytest.fixture
+def pair():
+    """Two buses on one group, shut down after the test."""
+    a, b = HostCanBus(GROUP), HostCanBus(GROUP)
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
+def _drain(bus: can.BusABC) -> None:
+    while bus.recv(0.0) is not None:
+        pass
+
+
+@st.composite
+def frames(draw) -> can.Message:
+    fd = draw(st.booleans())
+    extended = draw(st.booleans())
+    remote = not fd and draw(st.booleans())
+    length = draw(st.sampled_from(FD_LENGTHS if fd else FD_LENGTHS[:9]))
+    return can.Message(arbitration_id=draw(st.integers(0, (1 << 29 if extended else 1 << 11) - 1)),
+                       is_extended_id=extended, is_remote_frame=remote, is_fd=fd,
+                       is_error_frame=draw(st.booleans()),
+                       bitrate_switch=fd and draw(st.booleans()),
+                       error_state_indicator=fd and draw(st.booleans()),
+                       dlc=length, data=None if remote else draw(st.binary(min_size=length, max_size=length)))
+
+
+FIELDS = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
+          "error_state_indicator", "dlc")
+
+
+@given(frames())
+def test_a_frame_arrives_unchanged_at_the_other_bus(frame):
+    a, b = HostCanBus(GROUP), HostCanBus(GROUP)
+    try:
+        a.send(frame)
+        got = b.recv(2.0)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert got is not None
+    assert {f: getattr(got, f) for f in FIELDS} == {f: getattr(frame, f) for f in FIELDS}
+    assert bytes(got.data) == bytes(frame.data)
+    assert got.channel == GROUP and abs(got.timestamp - time.time()) < 5.0
+
+
+def test_a_bus_does_not_hear_its_own_frames_unless_asked(pair):
+    """SocketCAN's default (own frames not received back); receive_own_messages=True delivers them."""
+    a, b = pair
+    a.send(can.Message(arbitration_id=0x10, data=b"\x01", is_extended_id=False))
+    assert b.recv(2.0).arbitration_id == 0x10
+    assert a.recv(0.05) is None
+    echo = HostCanBus(GROUP, receive_own_messages=True)
+    try:
+        echo.send(can.Message(arbitration_id=0x11, data=b"\x02", is_extended_id=False))
+        assert echo.recv(2.0).arbitration_id == 0x11
+    finally:
+        echo.shutdown()
+    assert b.recv(2.0).arbitration_id == 0x11  # the others hear it as well
+
+
+def test_buses_on_other_groups_of_the_same_port_do_not_hear_each_other(pair):
+    a, b = pair
+    other = HostCanBus("239.74.163.202")
+    try:
+        other.send(can.Message(arbitration_id=0x20, is_extended_id=False))
+        a.send(can.Message(arbitration_id=0x21, is_extended_id=False))
+        assert b.recv(2.0).arbitration_id == 0x21
+        assert b.recv(0.05) is None and other.recv(0.05) is None
+    finally:
+        other.shutdown()
+
+
+def test_datagrams_that_are_not_frames_are_dropped_and_counted(pair):
+    """Short, oversized, bad-flag, bad-length and out-of-range-ID records; the next good frame still comes."""
+    a, b = pair
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+    header = (7).to_bytes(8, "little")
+    bad = [b"junk",
+           header + (0x10).to_bytes(4, "little") + bytes((0, 9)) + bytes(9),      # classic, 9 bytes
+           header + (0x10).to_bytes(4, "little") + bytes((1 << 6, 1)) + b"\x00",  # unknown flag
+           header + (0x10).to_bytes(4, "little") + bytes((0, 3)) + b"\x00",       # says 3, carries 1
+           header + (0x800).to_bytes(4, "little") + bytes((0, 0)),                # 12-bit standard ID
+           header + (0x10).to_bytes(4, "little") + bytes((1 << 3, 64)) + bytes(65)]  # oversized
+    try:
+        for d in bad:
+            raw.sendto(d, (GROUP, DEFAULT_PORT))
+        a.send(can.Message(arbitration_id=0x30, data=b"\x03", is_extended_id=False))
+        got = b.recv(2.0)
+    finally:
+        raw.close()
+    assert got is not None and got.arbitration_id == 0x30
+    assert b.malformed == len(bad)
+
+
+def test_recv_waits_at_most_its_timeout(pair):
+    a, _ = pair
+    t = time.perf_counter()
+    assert a.recv(0.0) is None
+    assert a.recv(0.05) is None
+    assert 0.04 <= time.perf_counter() - t < 1.0
+
+
+def test_a_frame_too_long_for_its_kind_is_refused(pair):
+    a, _ = pair
+    long = can.Message(arbitration_id=1, data=bytes(12), is_extended_id=False, is_fd=False, check=False)
+    with pytest.raises(can.CanOperationError, match="data length = 12: CAN allows 0 .. 8 bytes"):
+        a.send(long)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"channel": "vcan0"}, "channel = 'vcan0': hostcan needs an IPv4 multicast group"),
+    ({"channel": "10.0.0.1"}, "channel = '10.0.0.1': hostcan needs an IPv4 multicast group"),
+    ({"channel": GROUP, "port": 0}, "port = 0: must be an integer in 1 .. 65535"),
+    ({"channel": GROUP, "port": 70000}, "port = 70000: must be an integer in 1 .. 65535"),
+])
+def test_a_bad_channel_or_port_is_one_clear_error(kwargs, message):
+    with pytest.raises(can.CanInitializationError, match=message):
+        HostCanBus(**kwargs)
+    # Through the CLI's opener: one BusError line (python-can checks a port itself, in its own words).
+    expected = message if "port" not in kwargs else "Port config must be inside 0-65535 range"
+    with pytest.raises(BusError, match="interface 'hostcan' channel .* could not be opened: " + expected):
+        open_bus("hostcan", **kwargs)
+
+
+def test_python_can_finds_it_by_name():
+    """The entry point: can.Bus(interface="hostcan") and the CLI's resolve() (default group)."""
+    assert "hostcan" in can.interfaces.VALID_INTERFACES
+    assert resolve("hostcan") == ("hostcan", DEFAULT_GROUP)
+    bus = can.Bus(interface="hostcan", channel=GROUP)
+    try:
+        assert isinstance(bus, HostCanBus) and bus.fileno() >= 0
+    finally:
+        bus.shutdown()
+    assert bus.fileno() == -1
+
+
+def test_the_lockstep_loop_over_hostcan_is_the_loop_over_the_virtual_bus():
+    """The same 0.3 s lockstep run, bit for bit: the transport changes nothing the loop computes."""
+    fw = make_firmware("pid", "fixed")
+    runs = [run_can(fw, seconds=0.3, interface=iface, channel=chan)
+            for iface, chan in (("virtual", "hostcan-test"), ("hostcan", GROUP))]
+    for name in ("q_true", "q_meas", "volts"):
+        np.testing.assert_array_equal(getattr(runs[0].trace, name), getattr(runs[1].trace, name))
+    assert runs[1].summary["stop_reason"] == "completed"
