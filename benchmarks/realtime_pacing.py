@@ -165,13 +165,15 @@ def echo(transport: str, channel: str, idle_s: float = 10.0) -> int:
 
 def run_ping_pong(seconds: float, transport: str, overrun_policy: str,
                   rt_priority: int | None = None) -> dict:
-    """A bare paced ping-pong with an :func:`echo` process: per tick one frame out and its echo back (waited
-    for up to half a period); the pacer's summary, with ``lost`` echoes."""
+    """A bare paced ping-pong with an :func:`echo` process: per tick one numbered frame out and its echo
+    back, waited for until the end of the tick's slot (a later echo is an overrun, and a stale one is
+    discarded by its number); the pacer's summary, with ``lost`` echoes (never back within the slot)."""
     channel = TWO_PROCESS_CHANNEL
-    child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", transport, channel],
-                             env=_child_env())
+    child = None
     bus = open_bus(transport, channel)
     try:
+        child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", transport,
+                                  channel], env=_child_env())
         ping = can.Message(arbitration_id=PING_ID, data=bytes(8), is_extended_id=False)
         deadline = time.perf_counter() + 30.0
         while True:  # the echo process is up when it answers
@@ -181,8 +183,6 @@ def run_ping_pong(seconds: float, transport: str, overrun_policy: str,
                 break
             if time.perf_counter() > deadline or child.poll() is not None:
                 raise SystemExit(f"ping-pong over {transport}: the echo process never answered")
-        while bus.recv(0.05) is not None:  # the start-up's extra echoes
-            pass
         n = max(1, round(seconds / 1e-3))
         pacer = Realtime(n, 1e-3, overrun_budget=n, rt_priority=rt_priority, overrun_policy=overrun_policy)
         lost = 0
@@ -190,21 +190,29 @@ def run_ping_pong(seconds: float, transport: str, overrun_policy: str,
         try:
             for k in range(n):
                 pacer.wait(k)
+                number = (k + 1).to_bytes(8, "little")  # 0 was the start-up's
+                ping.data[:] = number
                 bus.send(ping)
-                while (msg := bus.recv(5e-4)) is not None and msg.arbitration_id != ECHO_ID:
-                    pass
-                lost += msg is None
+                slot_end = time.perf_counter() - pacer.lateness[k] + pacer.period  # its deadline + 1 period
+                while True:
+                    msg = bus.recv(max(0.0, slot_end - time.perf_counter()))
+                    if msg is None:
+                        lost += 1
+                        break
+                    if msg.arbitration_id == ECHO_ID and bytes(msg.data) == number:
+                        break
                 pacer.done(k)
         finally:
             pacer.stop()
         bus.send(can.Message(arbitration_id=STOP_ID, is_extended_id=False))
     finally:
         bus.shutdown()
-        try:
-            child.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
+        if child is not None:
+            try:
+                child.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
     return {**pacer.summary(pacer.ticks), "ticks": pacer.ticks, "lost": lost}
 
 
@@ -216,7 +224,7 @@ def transport_study(policy: str, seconds: float, repeat: int, rt_priority: int |
             before = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
             pp = run_ping_pong(seconds, transport, policy, rt_priority)
             after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
-            print(f"[{r + 1}/{repeat}] {transport}: lost echoes {pp['lost']}")
+            print(f"[{r + 1}/{repeat}] {transport}: echoes not back within their slot {pp['lost']}")
             print(line("floor before", before))
             print(line("ping-pong", pp))
             print(line("floor after", after))
@@ -228,8 +236,9 @@ def transport_study(policy: str, seconds: float, repeat: int, rt_priority: int |
         fl, lp = runs["floor"], runs["loop"]
         f_frac = sum(s["overruns"] for s in fl) / sum(s["ticks"] for s in fl)
         l_frac = sum(s["overruns"] for s in lp) / sum(s["ticks"] for s in lp)
-        print(f"  {transport:<14} floor {100 * f_frac:5.3f} % | ping-pong {100 * l_frac:5.3f} %, ratio "
-              f"{ratio(l_frac, f_frac):5.2f} (<= {TARGET_OVERRUN_RATIO}) | round trip p50 "
+        late = sum(s["lost"] for s in lp)
+        print(f"  {transport:<14} floor {100 * f_frac:5.3f} % | ping-pong {100 * l_frac:5.3f} % ({late} "
+              f"late), ratio {ratio(l_frac, f_frac):5.2f} (<= {TARGET_OVERRUN_RATIO}) | round trip p50 "
               f"{statistics.median(s['work_p50_us'] for s in lp):4.0f} us, p99 "
               f"{statistics.median(s['work_p99_us'] for s in lp):4.0f} us")
 
@@ -377,8 +386,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="spin_s values of --spin-study (s)")
     ap.add_argument("--two-process", action="store_true",
                     help="the loop as two hil-node processes over --transport (this host only)")
-    ap.add_argument("--transport", choices=TRANSPORTS, default=TRANSPORTS[0],
-                    help="the bus of --two-process (default %(default)s)")
+    ap.add_argument("--transport", choices=TRANSPORTS, default=None,
+                    help=f"the bus of --two-process (default {TRANSPORTS[0]})")
     ap.add_argument("--transport-study", action="store_true",
                     help="compare the transports on a bare two-process ping-pong against the floor")
     ap.add_argument("--echo", nargs=2, metavar=("TRANSPORT", "CHANNEL"), help=argparse.SUPPRESS)
@@ -387,6 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.echo:
         return echo(*a.echo)
+    if a.transport is not None and not a.two_process:
+        ap.error("--transport: only with --two-process (--transport-study compares every transport)")
     if not (math.isfinite(a.seconds) and a.seconds >= 0.01):
         ap.error(f"--seconds = {a.seconds!r}: must be a finite number >= 0.01 s")
     if a.repeat < 1:
@@ -403,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
         for p in policies:
             transport_study(p, a.seconds, a.repeat, a.rt_priority)
     else:
-        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport)
+        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport or TRANSPORTS[0])
     print(f"({time.perf_counter() - t:.0f} s)")
     return 0
 

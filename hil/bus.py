@@ -27,6 +27,7 @@ from pathlib import Path
 import can
 
 from hil.hostcan import DEFAULT_GROUP as HOSTCAN_GROUP
+from hil.hostcan import HostCanBus
 from hil.names import did_you_mean
 
 __all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES",
@@ -129,8 +130,9 @@ def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, s
         if channel is not None and link_up(channel):
             return "socketcan", channel
         return "virtual", channel or VIRTUAL_CHANNEL
-    valid = sorted(can.interfaces.VALID_INTERFACES)
-    if interface not in can.interfaces.VALID_INTERFACES:
+    known = can.interfaces.VALID_INTERFACES | {"hostcan"}  # the twin's own, even before its entry point is
+    valid = sorted(known)                                  # installed (an editable install made earlier)
+    if interface not in known:
         raise BusError(f"interface = {interface!r} is not a python-can interface"
                        f"{did_you_mean(interface, ['auto', *valid])}; allowed are 'auto' or one of {valid}")
     if channel is None:
@@ -318,6 +320,8 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     records: list[logging.LogRecord] = []
     try:
         with _backend_notes() as records:
+            if iface == "hostcan":
+                return HostCanBus(chan, **kwargs)
             return can.Bus(interface=iface, channel=chan, **kwargs)
     except (ImportError, NotImplementedError, NameError) as exc:  # CanInterfaceNotImplementedError included
         raise BusError(_unavailable(iface, exc, [r.getMessage() for r in records])) from exc

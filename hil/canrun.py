@@ -392,7 +392,11 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     """Run one node (``"firmware"`` or ``"plant"``) in this process; the other runs elsewhere on the bus.
 
     The plant paces the loop (lockstep: it waits for each period's PWM frames; realtime: its own 1 kHz clock)
-    after the firmware's first STATUS frame; the firmware answers each period's ENCODER frames. Parameters as
+    after the firmware's first STATUS frame; the firmware answers each period's ENCODER frames. A plant tick
+    ``k`` first takes the PWM frames of period ``k - 1`` and steps the plant through that period, then sends
+    the counts of period ``k``: the answer to a tick's counts is awaited by the next tick, so in real time
+    the round trip to the other process falls in the pacer's sleep instead of in the tick (the simulated
+    loop is the same; the last period is finished after the last tick). Parameters as
     :func:`run_can` (both roles take the plant: the plant node runs it, the firmware node configures its
     encoder plausibility check from it); ``log`` writes the frames this node sends and receives;
     ``startup_timeout_s`` bounds the wait for the peer.
@@ -448,10 +452,20 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
                                    f"within {startup_timeout_s} s")
 
+            # A tick first finishes the previous period (its PWM frames, the plant's step over it), then
+            # sends this period's counts, so the firmware's answer is awaited across the period boundary
+            # (in real time: in the pacer's sleep) instead of inside the tick. The simulated loop is the
+            # same: period k's PWM still drives the step from k to k + 1.
             def period(k: int) -> bool:
+                heard = True  # nothing to hear before the first counts; the peer just answered at start-up
+                if k > 0:
+                    node.step(k - 1, timeout)
+                    heard = node.heard
                 node.send_counts(k)
-                node.step(k, timeout)
-                return node.heard
+                return heard
+
+            def finish(k: int) -> None:
+                node.step(k - 1, timeout)  # the last period's answer: the plant steps through period k - 1
         else:
             node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
             if not node.await_peer(startup_timeout_s):
@@ -463,6 +477,9 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             def period(k: int) -> bool:
                 node.step(k, fw_timeout, sync=sync)
                 return node.heard
+
+            def finish(k: int) -> None:
+                """Nothing left: the firmware answered every period in its tick."""
         pacer.start()
         heard = time.perf_counter()
         try:
@@ -482,6 +499,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 if not pacer.done(k):
                     stopped = "overload"
                     break
+            if stopped == "completed":
+                finish(ticks)
         except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
             stopped = "interrupted"
             ticks = node.enter_safe_state(ticks)

@@ -2,9 +2,10 @@
 
 What it is for: a twin with one node per process on a kernel without vcan (this project's build hosts).
 python-can's ``udp_multicast`` works there, but each of its frames is a msgpack dictionary that becomes a
-``can.Message`` through keyword checks, and every frame is also delivered back to its sender (a wake-up and
-a decode for nothing). A ``hostcan`` frame is one fixed binary record; measured by
-``benchmarks/realtime_pacing.py --transport-study`` (a firmware-plant round trip in two processes).
+``can.Message`` through keyword checks, every frame is also delivered back to its sender (a wake-up and a
+decode for nothing), and on Linux its wildcard-bound socket hears every group joined on its port (two runs
+on two channels cross-talk). A ``hostcan`` frame is one fixed binary record; the round trip of each is
+measured by ``benchmarks/realtime_pacing.py --transport-study`` (a paced ping-pong in two processes).
 
 How it works:
 
@@ -14,41 +15,49 @@ How it works:
   nodes on one CAN wire;
 - a bus does not receive its own frames back unless ``receive_own_messages=True`` (SocketCAN's default,
   ``CAN_RAW_RECV_OWN_MSGS`` off); each bus tags its frames with a random 64-bit sender tag;
-- each socket is bound to its group address, so a bus hears only its group: on Linux a socket bound to the
-  wildcard address hears every group joined on its port;
+- each socket is bound to its group address, with ``IP_MULTICAST_ALL`` off on Linux, so a bus hears only
+  its own group (two runs on two groups never cross-talk; two runs on one group do, as on one vcan), and
+  only from this host: a datagram whose source is not the loopback address is dropped;
 - classic CAN and CAN FD frames, with the extended-ID, remote, error, FD, BRS and ESI flags; the receive
   timestamp is the wall clock (``time.time()``) when the frame is taken from the socket.
 
 It is registered as a python-can interface (entry point ``can.interface``: ``hostcan``), so any python-can
 program on the host can join a run: ``can.Bus(interface="hostcan", channel="239.74.163.9")``, or
 ``python -m can.logger -i hostcan -c 239.74.163.9`` to watch one. Datagrams that are not ``hostcan``
-records (another program on the port) are dropped and counted (:attr:`HostCanBus.malformed`).
+records (another program on the port; each record starts with a format byte) are dropped and counted
+(:attr:`HostCanBus.malformed`).
 """
 
 from __future__ import annotations
 
 import ipaddress
+import math
 import os
 import select
 import socket
 import struct
+import sys
 import time
 
 import can
 from can.typechecking import AutoDetectedConfig, CanFilters
 
-__all__ = ["DEFAULT_GROUP", "DEFAULT_PORT", "HostCanBus"]
+__all__ = ["DEFAULT_GROUP", "DEFAULT_PORT", "HostCanBus", "frame_error"]
 
 DEFAULT_GROUP = "239.74.163.1"
 """Default channel: an administratively scoped IPv4 multicast group (RFC 2365)."""
 DEFAULT_PORT = 43114
 """Default UDP port (python-can's udp_multicast uses 43113: the two never hear each other)."""
 
-_HEADER = struct.Struct("<QIBB")  # sender tag, arbitration ID, flags, data length
+_MAGIC = 0xC1  # first byte of every record: "hostcan, format 1" (anything else is not ours)
+_HEADER = struct.Struct("<BQIBB")  # magic, sender tag, arbitration ID, flags, data length
 _EXTENDED, _REMOTE, _ERROR, _FD, _BRS, _ESI = (1 << i for i in range(6))
 _FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 _RECORD_MAX = _HEADER.size + 64
-_LOOPBACK = socket.inet_aton("127.0.0.1")
+_LOOPBACK = "127.0.0.1"
+_IP_MULTICAST_ALL = 49  # linux/in.h; Python has no constant for it
+_READ, _WRITE = select.POLLIN, select.POLLOUT
+_FD_SETSIZE = 1024  # select() takes descriptors below it
 
 
 def _group(channel: object) -> str:
@@ -61,6 +70,24 @@ def _group(channel: object) -> str:
             f"channel = {channel!r}: hostcan needs an IPv4 multicast group, 224.0.0.0 .. 239.255.255.255 "
             f"(e.g. {DEFAULT_GROUP})")
     return str(addr)
+
+
+def frame_error(arbitration_id: int, extended: bool, remote: bool, error: bool, fd: bool, brs: bool,
+                esi: bool, length: int) -> str | None:
+    """Why a frame cannot be a CAN frame (python-can's own ``Message`` checks), or None when it can.
+
+    The one check of both sides: :meth:`HostCanBus.send` refuses such a frame, the receiver drops it.
+    """
+    limit, kind = (1 << 29, "an extended") if extended else (1 << 11, "a standard")
+    if not 0 <= arbitration_id < limit:
+        return f"arbitration_id = {arbitration_id:#x}: must be in 0 .. {limit - 1:#x} for {kind} ID"
+    if length not in _FD_LENGTHS or (not fd and length > 8):
+        return f"data length = {length}: CAN allows 0 .. 8 bytes, CAN FD {sorted(_FD_LENGTHS)}"
+    if remote and (fd or error):
+        return "a remote frame cannot be an FD or an error frame"
+    if not fd and (brs or esi):
+        return "bitrate_switch and error_state_indicator exist only on CAN FD frames"
+    return None
 
 
 class HostCanBus(can.BusABC):
@@ -104,8 +131,11 @@ class HostCanBus(can.BusABC):
             if hasattr(socket, "SO_REUSEPORT"):
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
             sock.bind((group, port))
-            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(group) + _LOOPBACK)
-            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, _LOOPBACK)
+            loopback = socket.inet_aton(_LOOPBACK)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(group) + loopback)
+            if sys.platform.startswith("linux"):  # hear only the groups this socket joined
+                sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, loopback)
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
             sock.setblocking(False)
@@ -115,70 +145,110 @@ class HostCanBus(can.BusABC):
         self._sock = sock
         super().__init__(channel=group, can_filters=can_filters, **kwargs)
 
-    def _decode(self, data: bytes) -> can.Message | None:
-        """The frame a record carries; None for this bus's own frame (unless wanted) or a malformed record."""
-        if len(data) < _HEADER.size:
+    def _socket(self) -> socket.socket:
+        if self._sock is None:
+            raise can.CanOperationError(f"hostcan {self.channel}: the bus is shut down")
+        return self._sock
+
+    def _decode(self, data: bytes, source: str) -> can.Message | None:
+        """The frame a record carries; None for this bus's own frame (unless wanted) or a malformed record
+        (counted), which includes any datagram from outside this host."""
+        if len(data) < _HEADER.size or data[0] != _MAGIC or source != _LOOPBACK:
             self.malformed += 1
             return None
-        tag, arbitration_id, flags, length = _HEADER.unpack_from(data)
+        _, tag, arbitration_id, flags, length = _HEADER.unpack_from(data)
         if tag == self._tag and not self.receive_own_messages:
             return None
         fd, extended, remote = bool(flags & _FD), bool(flags & _EXTENDED), bool(flags & _REMOTE)
+        error, brs, esi = bool(flags & _ERROR), bool(flags & _BRS), bool(flags & _ESI)
         payload = 0 if remote else length  # a remote frame carries its DLC and no data
-        if (len(data) != _HEADER.size + payload or flags >> 6 or length not in _FD_LENGTHS
-                or (not fd and length > 8) or arbitration_id >= (1 << 29 if extended else 1 << 11)):
+        if (len(data) != _HEADER.size + payload or flags >> 6
+                or frame_error(arbitration_id, extended, remote, error, fd, brs, esi, length) is not None):
             self.malformed += 1
             return None
         return can.Message(timestamp=time.time(), arbitration_id=arbitration_id, is_extended_id=extended,
-                           is_remote_frame=remote, is_error_frame=bool(flags & _ERROR),
-                           channel=self.channel, dlc=length, data=None if remote else data[_HEADER.size:],
-                           is_fd=fd, bitrate_switch=bool(flags & _BRS),
-                           error_state_indicator=bool(flags & _ESI), check=False)
+                           is_remote_frame=remote, is_error_frame=error, channel=self.channel, dlc=length,
+                           data=None if remote else data[_HEADER.size:], is_fd=fd, bitrate_switch=brs,
+                           error_state_indicator=esi, check=False)
+
+    def _wait(self, event: int, deadline: float | None) -> bool:
+        """Wait until the socket is ready for ``event`` (_READ or _WRITE) or the deadline passed (False).
+
+        select() where it can (microsecond timeouts: a 1 kHz loop waits fractions of a millisecond); poll()
+        for a descriptor beyond select's FD_SETSIZE (millisecond timeouts, rounded up).
+        """
+        sock = self._socket()
+        wait = None if deadline is None else max(0.0, deadline - time.perf_counter())
+        try:
+            if sock.fileno() < _FD_SETSIZE:
+                ready = select.select(*(((sock,), ()) if event == _READ else ((), (sock,))), (), wait)
+                return bool(ready[0] or ready[1])
+            poller = select.poll()
+            poller.register(sock, event)
+            return bool(poller.poll(-1 if wait is None else math.ceil(wait * 1e3)))
+        except OSError as exc:
+            raise can.CanOperationError(f"hostcan {self.channel}: wait failed: {exc}") from exc
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        sock = self._sock
+        sock = self._socket()
         deadline = None if timeout is None else time.perf_counter() + timeout
         while True:
             try:
-                data = sock.recv(_RECORD_MAX + 1)  # one byte more: an oversized datagram is seen as such
+                # one byte more than a record can be: an oversized datagram shows as such
+                data, (source, _) = sock.recvfrom(_RECORD_MAX + 1)
             except BlockingIOError:
-                wait = None if deadline is None else deadline - time.perf_counter()
-                if wait is not None and wait <= 0:
+                if deadline is not None and time.perf_counter() >= deadline:
                     return None, False
-                if not select.select((sock,), (), (), wait)[0]:
+                if not self._wait(_READ, deadline):
                     return None, False
                 continue
-            msg = self._decode(data)
+            except OSError as exc:
+                raise can.CanOperationError(f"hostcan {self.channel}: receive failed: {exc}") from exc
+            msg = self._decode(data, source)
             if msg is not None:
                 return msg, False
+            if deadline is not None and time.perf_counter() >= deadline:
+                return None, False  # a stream of own or foreign datagrams does not stretch the timeout
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Send one frame to every other bus of the group (``timeout``: how long a full socket buffer may
-        block the send, None for ever)."""
-        length = len(msg.data) if not msg.is_remote_frame else msg.dlc
-        if length not in _FD_LENGTHS or (not msg.is_fd and length > 8):
-            raise can.CanOperationError(f"data length = {length}: CAN allows 0 .. 8 bytes, CAN FD "
-                                        f"{sorted(_FD_LENGTHS)}")
+        """Send one frame to every other bus of the group.
+
+        Parameters
+        ----------
+        msg : can.Message
+            The frame; refused (``CanOperationError``) when it is not a valid CAN frame
+            (:func:`frame_error`).
+        timeout : float, optional
+            How long a full socket buffer may block the send (s); None: as long as it takes.
+        """
+        sock = self._socket()
+        length = msg.dlc if msg.is_remote_frame else len(msg.data)
+        problem = frame_error(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame,
+                              msg.is_fd, msg.bitrate_switch, msg.error_state_indicator, length)
+        if problem is not None:
+            raise can.CanOperationError(f"hostcan {self.channel}: {problem}")
         flags = (msg.is_extended_id * _EXTENDED | msg.is_remote_frame * _REMOTE | msg.is_error_frame * _ERROR
                  | msg.is_fd * _FD | msg.bitrate_switch * _BRS | msg.error_state_indicator * _ESI)
         payload = b"" if msg.is_remote_frame else bytes(msg.data)
-        record = _HEADER.pack(self._tag, msg.arbitration_id, flags, length) + payload
-        try:
-            self._sock.sendto(record, self._dest)
-        except BlockingIOError:
-            if not select.select((), (self._sock,), (), timeout)[1]:
-                raise can.CanOperationError(f"hostcan {self.channel}: socket buffer full for {timeout} s") \
-                    from None
-            self._sock.sendto(record, self._dest)
-        except OSError as exc:
-            raise can.CanOperationError(f"hostcan {self.channel}: send failed: {exc}") from exc
+        record = _HEADER.pack(_MAGIC, self._tag, msg.arbitration_id, flags, length) + payload
+        deadline = None if timeout is None else time.perf_counter() + timeout
+        while True:
+            try:
+                sock.sendto(record, self._dest)
+                return
+            except BlockingIOError:
+                if not self._wait(_WRITE, deadline):
+                    raise can.CanOperationError(
+                        f"hostcan {self.channel}: socket buffer full for {timeout} s") from None
+            except OSError as exc:
+                raise can.CanOperationError(f"hostcan {self.channel}: send failed: {exc}") from exc
 
     def fileno(self) -> int:
-        """The socket's file descriptor (python-can's Notifier can wait on it)."""
+        """The socket's file descriptor (python-can's Notifier can wait on it); -1 once shut down."""
         return self._sock.fileno() if self._sock is not None else -1
 
     def shutdown(self) -> None:
-        """Close the socket."""
+        """Close the socket (a second call does nothing)."""
         super().shutdown()
         if self._sock is not None:
             self._sock.close()

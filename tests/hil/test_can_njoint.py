@@ -119,6 +119,31 @@ def test_three_joints_in_two_nodes_of_their_own_equal_the_direct_loop(fw, dh3, d
     assert firmware.summary["bus"]["load_protocol"] == pytest.approx(0.50115)
 
 
+def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer() -> None:
+    """Each real-time plant tick takes the previous period's answer, which had the pacer's sleep to come.
+
+    Over python-can's virtual bus a real-time plant does not wait at all (receive timeout 0). Were the tick
+    to send its counts and then look for their answer at once, the firmware (another thread here, another
+    process in use) could not have answered yet, and the plant would hold its command every period.
+    """
+    fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.3
+    out: dict[str, object] = {}
+
+    def run(role: str) -> None:
+        out[role] = run_node(role, fw2, seconds=seconds, mode="realtime", interface="virtual", channel=ch,
+                             peer_timeout_s=5.0, overrun_budget=10**6, host_floor_s=0)
+
+    threads = [threading.Thread(target=run, args=(role,)) for role in ("firmware", "plant")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    n = round(seconds * 1e3)
+    plant = out["plant"].summary
+    assert plant["stop_reason"] == "completed" and plant["ticks"] == n
+    assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.9 * n
+
+
 def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path) -> None:
     """``python -m hil.canrun firmware|plant --plant FILE --option NAME=VALUE`` (here in two threads)."""
     from hil.canrun import main

@@ -5,7 +5,9 @@ Every bus here is opened in this process (multicast at TTL 0 on the loopback: no
 
 from __future__ import annotations
 
+import os
 import socket
+import threading
 import time
 
 import can
@@ -19,7 +21,9 @@ from hil.bus import BusError, open_bus, resolve
 from hil.canrun import run_can
 from hil.hostcan import DEFAULT_GROUP, DEFAULT_PORT, HostCanBus
 
-GROUP = "239.74.163.201"  # not the default: a run of the CLI beside the tests never hears them
+# A group of this test session only: a CLI run or another session on this host never shares it.
+GROUP = f"239.75.{os.getpid() >> 8 & 0xFF}.{os.getpid() & 0xFF}"
+OTHER_GROUP = f"239.76.{os.getpid() >> 8 & 0xFF}.{os.getpid() & 0xFF}"
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 
@@ -45,7 +49,7 @@ def frames(draw) -> can.Message:
     length = draw(st.sampled_from(FD_LENGTHS if fd else FD_LENGTHS[:9]))
     return can.Message(arbitration_id=draw(st.integers(0, (1 << 29 if extended else 1 << 11) - 1)),
                        is_extended_id=extended, is_remote_frame=remote, is_fd=fd,
-                       is_error_frame=draw(st.booleans()),
+                       is_error_frame=not remote and draw(st.booleans()), check=True,
                        bitrate_switch=fd and draw(st.booleans()),
                        error_state_indicator=fd and draw(st.booleans()),
                        dlc=length, data=None if remote else draw(st.binary(min_size=length, max_size=length)))
@@ -87,7 +91,7 @@ def test_a_bus_does_not_hear_its_own_frames_unless_asked(pair):
 
 def test_buses_on_other_groups_of_the_same_port_do_not_hear_each_other(pair):
     a, b = pair
-    other = HostCanBus("239.74.163.202")
+    other = HostCanBus(OTHER_GROUP)
     try:
         other.send(can.Message(arbitration_id=0x20, is_extended_id=False))
         a.send(can.Message(arbitration_id=0x21, is_extended_id=False))
@@ -103,12 +107,14 @@ def test_datagrams_that_are_not_frames_are_dropped_and_counted(pair):
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
     raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
-    header = (7).to_bytes(8, "little")
+    header = bytes((0xC1,)) + (7).to_bytes(8, "little")  # format byte, a sender tag
     bad = [b"junk",
+           bytes((0xC2,)) + header[1:] + (0x10).to_bytes(4, "little") + bytes((0, 0)),  # another format
            header + (0x10).to_bytes(4, "little") + bytes((0, 9)) + bytes(9),      # classic, 9 bytes
            header + (0x10).to_bytes(4, "little") + bytes((1 << 6, 1)) + b"\x00",  # unknown flag
            header + (0x10).to_bytes(4, "little") + bytes((0, 3)) + b"\x00",       # says 3, carries 1
            header + (0x800).to_bytes(4, "little") + bytes((0, 0)),                # 12-bit standard ID
+           header + (0x10).to_bytes(4, "little") + bytes((1 << 4, 1)) + b"\x00",  # BRS on classic CAN
            header + (0x10).to_bytes(4, "little") + bytes((1 << 3, 64)) + bytes(65)]  # oversized
     try:
         for d in bad:
@@ -129,11 +135,54 @@ def test_recv_waits_at_most_its_timeout(pair):
     assert 0.04 <= time.perf_counter() - t < 1.0
 
 
-def test_a_frame_too_long_for_its_kind_is_refused(pair):
+@pytest.mark.parametrize("frame, message", [
+    (dict(arbitration_id=1, data=bytes(12)), "data length = 12: CAN allows 0 .. 8 bytes"),
+    (dict(arbitration_id=1, data=bytes(10), is_fd=True), "data length = 10: CAN allows 0 .. 8 bytes, CAN FD"),
+    (dict(arbitration_id=0x800), "arbitration_id = 0x800: must be in 0 .. 0x7ff for a standard ID"),
+    (dict(arbitration_id=1 << 29, is_extended_id=True),
+     "arbitration_id = 0x20000000: must be in 0 .. 0x1fffffff for an extended ID"),
+    (dict(arbitration_id=-1), "arbitration_id = -0x1: must be in 0 .. 0x7ff"),
+    (dict(arbitration_id=1, is_remote_frame=True, is_fd=True), "a remote frame cannot be an FD or an error"),
+    (dict(arbitration_id=1, bitrate_switch=True), "bitrate_switch and error_state_indicator exist only on"),
+])
+def test_a_frame_that_is_not_a_can_frame_is_refused(pair, frame, message):
+    """The checks python-can's own Message(check=True) makes, on a frame built without them."""
+    a, b = pair
+    with pytest.raises(can.CanOperationError, match=message):
+        a.send(can.Message(**{"is_extended_id": False, **frame}, check=False))
+    assert b.recv(0.05) is None
+
+
+def test_a_shut_down_bus_says_so(pair):
     a, _ = pair
-    long = can.Message(arbitration_id=1, data=bytes(12), is_extended_id=False, is_fd=False, check=False)
-    with pytest.raises(can.CanOperationError, match="data length = 12: CAN allows 0 .. 8 bytes"):
-        a.send(long)
+    a.shutdown()
+    a.shutdown()  # a second call does nothing
+    for op in (lambda: a.send(can.Message(arbitration_id=1, is_extended_id=False)), lambda: a.recv(0.0)):
+        with pytest.raises(can.CanOperationError, match=f"hostcan {GROUP}: the bus is shut down"):
+            op()
+
+
+def test_recv_without_timeout_waits_for_the_next_frame(pair):
+    a, b = pair
+    sender = threading.Timer(0.1, a.send, (can.Message(arbitration_id=0x40, is_extended_id=False),))
+    sender.start()
+    try:
+        got = b.recv(None)
+    finally:
+        sender.join()
+    assert got.arbitration_id == 0x40
+
+
+def test_filters_pass_only_the_frames_asked_for():
+    a, b = HostCanBus(GROUP), HostCanBus(GROUP, can_filters=[{"can_id": 0x50, "can_mask": 0x7FF}])
+    try:
+        for fid in (0x51, 0x50):
+            a.send(can.Message(arbitration_id=fid, is_extended_id=False))
+        assert b.recv(2.0).arbitration_id == 0x50
+        assert b.recv(0.05) is None
+    finally:
+        a.shutdown()
+        b.shutdown()
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -145,9 +194,7 @@ def test_a_frame_too_long_for_its_kind_is_refused(pair):
 def test_a_bad_channel_or_port_is_one_clear_error(kwargs, message):
     with pytest.raises(can.CanInitializationError, match=message):
         HostCanBus(**kwargs)
-    # Through the CLI's opener: one BusError line (python-can checks a port itself, in its own words).
-    expected = message if "port" not in kwargs else "Port config must be inside 0-65535 range"
-    with pytest.raises(BusError, match="interface 'hostcan' channel .* could not be opened: " + expected):
+    with pytest.raises(BusError, match="interface 'hostcan' channel .* could not be opened: " + message):
         open_bus("hostcan", **kwargs)
 
 
