@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import threading
 from pathlib import Path
 
 import can
@@ -92,20 +91,12 @@ def test_three_joints_over_the_virtual_bus_equal_the_direct_loop_bit_for_bit(fw,
     assert "total 50.11 % (fits)" in report(n_joints=3)
 
 
-def test_three_joints_in_two_nodes_of_their_own_equal_the_direct_loop(fw, dh3, direct) -> None:
+def test_three_joints_in_two_nodes_of_their_own_equal_the_direct_loop(fw, dh3, direct,
+                                                                      in_two_threads) -> None:
     """run_node per role, in two threads on one virtual channel (as two processes would be)."""
     ch, seconds = _channel(), 0.3
-    out: dict[str, object] = {}
-
-    def run(role: str) -> None:
-        out[role] = run_node(role, fw, None, dh3.arm, seconds, interface="virtual", channel=ch,
-                             peer_timeout_s=5.0)
-
-    threads = [threading.Thread(target=run, args=(role,)) for role in ("firmware", "plant")]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=120)
+    out = in_two_threads(lambda role: run_node(role, fw, None, dh3.arm, seconds, interface="virtual",
+                                               channel=ch, peer_timeout_s=5.0))
     n = round(seconds * 1e3)
     plant, firmware = out["plant"], out["firmware"]
     assert plant.summary["stop_reason"] == firmware.summary["stop_reason"] == "completed"
@@ -119,7 +110,7 @@ def test_three_joints_in_two_nodes_of_their_own_equal_the_direct_loop(fw, dh3, d
     assert firmware.summary["bus"]["load_protocol"] == pytest.approx(0.50115)
 
 
-def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer() -> None:
+def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer(in_two_threads) -> None:
     """Each real-time plant tick takes the previous period's answer, which had the pacer's sleep to come.
 
     Over python-can's virtual bus a real-time plant does not wait at all (receive timeout 0). Were the tick
@@ -127,40 +118,24 @@ def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer() -> None:
     process in use) could not have answered yet, and the plant would hold its command every period.
     """
     fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.3
-    out: dict[str, object] = {}
-
-    def run(role: str) -> None:
-        out[role] = run_node(role, fw2, seconds=seconds, mode="realtime", interface="virtual", channel=ch,
-                             peer_timeout_s=5.0, overrun_budget=10**6, host_floor_s=0)
-
-    threads = [threading.Thread(target=run, args=(role,)) for role in ("firmware", "plant")]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=120)
+    out = in_two_threads(lambda role: run_node(role, fw2, seconds=seconds, mode="realtime",
+                                               interface="virtual", channel=ch, peer_timeout_s=5.0,
+                                               overrun_budget=10**6, host_floor_s=0))
     n = round(seconds * 1e3)
     plant = out["plant"].summary
     assert plant["stop_reason"] == "completed" and plant["ticks"] == n
     assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.9 * n
 
 
-def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path) -> None:
+def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path,
+                                                                  in_two_threads) -> None:
     """``python -m hil.canrun firmware|plant --plant FILE --option NAME=VALUE`` (here in two threads)."""
     from hil.canrun import main
 
     ch, seconds = _channel(), 0.2
     base = ["--seconds", str(seconds), "--interface", "virtual", "--channel", ch, "--plant", str(DH3),
             "--option", "feedforward=false", "--option", "fc_hz=15.9155", "--peer-timeout", "5"]
-    codes: dict[str, int] = {}
-
-    def run(role: str) -> None:
-        codes[role] = main([role, *base, "--out", str(tmp_path / role)])
-
-    threads = [threading.Thread(target=run, args=(role,)) for role in ("firmware", "plant")]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=120)
+    codes = in_two_threads(lambda role: main([role, *base, "--out", str(tmp_path / role)]))
     assert codes == {"firmware": 0, "plant": 0}
     n = round(seconds * 1e3)
     assert np.array_equal(np.load(tmp_path / "plant.npz")["q_true"], direct.q_true[:n])

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from firmware.registry import make_firmware
 from hil.bus import BusError, open_bus, resolve
-from hil.canrun import run_can
+from hil.canrun import run_can, run_node
 from hil.hostcan import DEFAULT_GROUP, DEFAULT_PORT, HostCanBus
 
 # A group of this test session only: a CLI run or another session on this host never shares it.
@@ -218,3 +218,18 @@ def test_the_lockstep_loop_over_hostcan_is_the_loop_over_the_virtual_bus():
     for name in ("q_true", "q_meas", "volts"):
         np.testing.assert_array_equal(getattr(runs[0].trace, name), getattr(runs[1].trace, name))
     assert runs[1].summary["stop_reason"] == "completed"
+
+
+def test_two_nodes_of_their_own_over_hostcan_are_the_one_process_loop(in_two_threads):
+    """run_node per role over hostcan, in two threads of this process (as two processes would be): the same
+    trace, bit for bit, as both nodes in one loop, and every period's frames taken."""
+    fw = make_firmware("pid", "fixed")
+    seconds, n = 0.3, 300
+    out = in_two_threads(lambda role: run_node(role, fw, seconds=seconds, interface="hostcan", channel=GROUP,
+                                               peer_timeout_s=5.0))
+    one = run_can(fw, seconds=seconds, interface="virtual", channel="hostcan-nodes")
+    plant, firmware = out["plant"], out["firmware"]
+    assert plant.summary["stop_reason"] == firmware.summary["stop_reason"] == "completed"
+    np.testing.assert_array_equal(plant.trace.q_true, one.trace.q_true)
+    assert plant.summary["frames"]["received"]["plant"]["PWM"]["ok"] == n
+    assert firmware.summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == n
