@@ -275,6 +275,12 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
 
     The firmware's safe state (``fw.safe_state``) is also the plant driver's state on its command timeout.
 
+    The order of period ``k``, as with one node per process (:func:`run_node`): the plant takes the PWM
+    frames of period ``k - 1`` and steps through that period, the host's CLEAR_FAULT and junk frames and the
+    plant's counts of period ``k`` go out, and that is the paced tick; the firmware then answers the counts
+    before the next tick (in real time in the time left of the period, which a slow ISR eats: the next tick
+    starts late). The simulated loop is that of :func:`hil.loop.simulate` either way.
+
     Returns
     -------
     CanRun
@@ -329,18 +335,23 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 t = k * dt
                 now[0] = t
                 pacer.wait(k)
+                if k > 0:
+                    pln.step(k - 1, timeout)  # the previous period's answer: the plant steps through it
                 if k in clear_ticks:
                     host.send_clear(t)
                 pln.send_counts(k)
                 if junk is not None and (n_junk := junk(t)) > 0:
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
-                fwn.step(k, timeout)
-                pln.step(k, timeout)
-                host.drain(t)
                 ticks = k + 1
-                if not pacer.done(k):
+                on_time = pacer.done(k)
+                fwn.step(k, timeout)  # the firmware answers between the plant's ticks, as in two processes
+                host.drain(t)
+                if not on_time:
                     stopped = "overload"
                     break
+            if stopped == "completed":
+                pln.step(n - 1, timeout)
+                host.drain((n - 1) * dt)
         except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
             stopped = "interrupted"
         finally:
