@@ -278,8 +278,10 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     The order of period ``k``, as with one node per process (:func:`run_node`): the plant takes the PWM
     frames of period ``k - 1`` and steps through that period, the host's CLEAR_FAULT and junk frames and the
     plant's counts of period ``k`` go out, and that is the paced tick; the firmware then answers the counts
-    before the next tick (in real time in the time left of the period, which a slow ISR eats: the next tick
-    starts late). The simulated loop is that of :func:`hil.loop.simulate` either way.
+    and the host drains the bus (its log, its load count) before the next tick. In real time the pacing
+    figures' ``work`` is therefore the plant's tick alone; the firmware's ISR and the host's drain use the
+    time left of the period, and when they overrun it the next tick starts late (its lateness). The
+    simulated loop is that of :func:`hil.loop.simulate` either way.
 
     Returns
     -------
@@ -335,23 +337,24 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 t = k * dt
                 now[0] = t
                 pacer.wait(k)
-                if k > 0:
-                    pln.step(k - 1, timeout)  # the previous period's answer: the plant steps through it
+                if k > 0:  # the previous period's answer: the plant steps through it, at that period's time
+                    now[0] = t - dt
+                    pln.step(k - 1, timeout)
+                    now[0] = t
                 if k in clear_ticks:
                     host.send_clear(t)
                 pln.send_counts(k)
                 if junk is not None and (n_junk := junk(t)) > 0:
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
-                ticks = k + 1
                 on_time = pacer.done(k)
                 fwn.step(k, timeout)  # the firmware answers between the plant's ticks, as in two processes
                 host.drain(t)
+                ticks = k + 1
                 if not on_time:
                     stopped = "overload"
                     break
-            if stopped == "completed":
-                pln.step(n - 1, timeout)
-                host.drain((n - 1) * dt)
+            pln.step(ticks - 1, timeout)  # the plant takes the last answer (a run that stopped too)
+            host.drain((ticks - 1) * dt)
         except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
             stopped = "interrupted"
         finally:
@@ -448,7 +451,7 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     complete = False  # the log keeps its name only for a run that completed
     try:
         bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
-        outer = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
+        outer = faulty = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
         if writer is not None:
             bus = outer = _LoggingBus(bus, writer, now)
         pacer, floor = _pacer(mode == "realtime" and role == "plant", n, dt, overrun_budget, rt_priority,
@@ -467,16 +470,21 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             # sends this period's counts, so the firmware's answer is awaited across the period boundary
             # (in real time: in the pacer's sleep) instead of inside the tick. The simulated loop is the
             # same: period k's PWM still drives the step from k to k + 1.
+            def step_through(k: int, wait: float) -> None:
+                now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
+                node.step(k, wait)
+                now[0] = (k + 1) * dt
+
             def period(k: int) -> bool:
                 heard = True  # nothing to hear before the first counts; the peer just answered at start-up
                 if k > 0:
-                    node.step(k - 1, timeout)
+                    step_through(k - 1, timeout)
                     heard = node.heard
                 node.send_counts(k)
                 return heard
 
             def finish(k: int) -> None:
-                node.step(k - 1, timeout)  # the last period's answer: the plant steps through period k - 1
+                step_through(k - 1, dt + timeout)  # the last answer; in real time it has a period to come
         else:
             node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
             if not node.await_peer(startup_timeout_s):
@@ -510,7 +518,7 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 if not pacer.done(k):
                     stopped = "overload"
                     break
-            if stopped == "completed":
+            if stopped != "peer_lost":
                 finish(ticks)
         except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
             stopped = "interrupted"
@@ -518,13 +526,13 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
         finally:
             pacer.stop()
         complete = stopped == "completed"
-        if isinstance(bus, FaultyBus):
-            bus.flush_held()
+        if isinstance(faulty, FaultyBus):  # under the frame log's wrapper, when there is one
+            faulty.flush_held()
         summary = {
             "role": role,
             "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
             "joints": fw.n_joints, "ticks": ticks, "seconds": ticks * dt, "stop_reason": stopped,
-            "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: bus}),
+            "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: faulty}),
             "bus": {"load_protocol": _protocol_load(fw.n_joints, bitrate)},
             "pacing": pacing_summary(pacer, ticks, floor),
             "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},

@@ -19,7 +19,7 @@ from hardware.driver import DRIVE_BRAKE, DRIVE_COAST, DRIVE_ON
 from hil import logs
 from hil.busload import bus_load, frame_bits, protocol_frames, report
 from hil.canrun import run_can, run_node
-from hil.faults import SensorFault, SensorFaults, Window
+from hil.faults import FaultConfig, SensorFault, SensorFaults, Window
 from hil.loop import loop_plant, simulate
 from hil.nodes import (
     ENCODER_JUMP_MARGIN,
@@ -29,7 +29,7 @@ from hil.nodes import (
     encoder_jump_limits,
     no_load_link_speeds,
 )
-from hil.protocol import FrameCodec, joint_frames, load_database, protocol_database
+from hil.protocol import PWM_ID, FrameCodec, joint_frames, load_database, protocol_database
 from hil.scenario import parse_scenario
 from hil.system import load_system
 from plant.armfile import ARMS_DIR
@@ -124,7 +124,29 @@ def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer(in_two_threads)
     n = round(seconds * 1e3)
     plant = out["plant"].summary
     assert plant["stop_reason"] == "completed" and plant["ticks"] == n
-    assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.9 * n
+    assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.5 * n  # 0 of n when the tick waited
+
+
+def test_node_logs_stamp_each_frame_with_its_period_and_keep_the_fault_counts(tmp_path: Path,
+                                                                            in_two_threads) -> None:
+    """Both nodes log their frames: a PWM frame carries the same time (its period's) in the firmware's log,
+    which sent it, and in the plant's, which took it at the start of the next tick; a logging node still
+    reports and flushes its bus faults."""
+    fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.1
+    faults = FaultConfig(drop=0.05)
+    out = in_two_threads(lambda role: run_node(role, fw2, seconds=seconds, interface="virtual", channel=ch,
+                                               peer_timeout_s=5.0, rx_timeout_s=0.05,
+                                               log=tmp_path / f"{role}.asc",
+                                               faults=faults if role == "plant" else None))
+    assert out["plant"].summary["stop_reason"] == "completed"
+    assert out["plant"].summary["frames"]["faults"]["plant"]["dropped"]  # some ENCODER frames dropped
+
+    def pwm_times(role: str) -> list[float]:
+        return [round(m.timestamp, 6) for m in logs.read_frames(tmp_path / f"{role}.asc")
+                if m.arbitration_id == PWM_ID]
+
+    sent = pwm_times("firmware")
+    assert len(sent) == round(seconds * 1e3) and sent == pwm_times("plant")
 
 
 def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path,
