@@ -135,7 +135,10 @@ def test_node_logs_stamp_each_frame_with_its_period_and_keep_the_fault_counts(tm
     fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.1
     faults = FaultConfig(drop=0.05)
     out = in_two_threads(lambda role: run_node(role, fw2, seconds=seconds, interface="virtual", channel=ch,
-                                               peer_timeout_s=5.0, rx_timeout_s=0.05,
+                                               peer_timeout_s=5.0,
+                                               # a firmware missing a dropped sample answers long before
+                                               # the plant would give its answer up
+                                               rx_timeout_s=0.02 if role == "firmware" else 1.0,
                                                log=tmp_path / f"{role}.asc",
                                                faults=faults if role == "plant" else None))
     assert out["plant"].summary["stop_reason"] == "completed"
