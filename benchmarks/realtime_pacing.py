@@ -31,7 +31,7 @@ Usage::
 
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3
     python benchmarks/realtime_pacing.py --seconds 10 --policy skip --rt-priority 50
-    python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process
+    python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process [--pin]
     python benchmarks/realtime_pacing.py --transport-study --seconds 10 --repeat 2
     python benchmarks/realtime_pacing.py --spin-study --seconds 2 --repeat 5
     python benchmarks/realtime_pacing.py --host-study --seconds 2 --repeat 5
@@ -52,7 +52,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
@@ -107,9 +107,16 @@ TRANSPORTS = ("hostcan", "udp_multicast")
 PING_ID, ECHO_ID, STOP_ID = 0x10, 0x20, 0x7FF
 
 
+def _pinned(cpu: int) -> Callable[[], None]:
+    return lambda: os.sched_setaffinity(0, {cpu})
+
+
 def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None = None,
-                    transport: str = TRANSPORTS[0]) -> dict:
+                    transport: str = TRANSPORTS[0], pin: bool = False) -> dict:
     """The realtime loop as two ``dsptwin hil-node`` processes over ``transport``; the plant's pacing.
+
+    ``pin``: the plant on the first CPU this process may use, the firmware on the second, so that neither
+    node's wake-up lands on the other's core and evicts its caches.
 
     Each node writes to its own temporary files (a node's output never fills a pipe nobody reads); a node
     that fails stops the benchmark with its last error lines, and the firmware is killed and reaped if it
@@ -121,14 +128,21 @@ def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None
     if rt_priority is not None:
         common += ["--rt-priority", str(rt_priority)]
     env = _child_env()
+    cpus: dict[str, Callable[[], None]] = {}
+    if pin:
+        allowed = sorted(os.sched_getaffinity(0))
+        if len(allowed) < 2:
+            raise SystemExit(f"--pin: needs two CPUs, this process may use {allowed}")
+        cpus = {"plant": _pinned(allowed[0]), "firmware": _pinned(allowed[1])}
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as files:
         out = {(role, kind): files.enter_context(open(Path(tmp) / f"{role}.{kind}", "w"))
                for role in ("firmware", "plant") for kind in ("out", "err")}
-        firmware = subprocess.Popen([*common[:4], "firmware", *common[4:]], stdout=out["firmware", "out"],
-                                    stderr=out["firmware", "err"], env=env)
+        firmware = subprocess.Popen([*common[:4], "firmware", *common[4:]], preexec_fn=cpus.get("firmware"),
+                                    stdout=out["firmware", "out"], stderr=out["firmware", "err"], env=env)
         try:
-            plant = subprocess.run([*common[:4], "plant", *common[4:]], stdout=out["plant", "out"],
-                                   stderr=out["plant", "err"], env=env, timeout=seconds + 120)
+            plant = subprocess.run([*common[:4], "plant", *common[4:]], preexec_fn=cpus.get("plant"),
+                                   stdout=out["plant", "out"], stderr=out["plant", "err"], env=env,
+                                   timeout=seconds + 120)
             firmware.wait(timeout=60)
         finally:
             if firmware.poll() is None:
@@ -261,13 +275,13 @@ def line(name: str, s: dict) -> str:
 
 
 def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None,
-            two_process: bool = False, transport: str = TRANSPORTS[0]) -> None:
+            two_process: bool = False, transport: str = TRANSPORTS[0], pin: bool = False) -> None:
     """Floor, loop, floor for each policy and repetition; ratios per run and pooled."""
     fw = make_firmware("pid", "fixed")
     if two_process:
-        run_two_process(0.2, policies[0], transport=transport)  # warm-up: the nodes' caches
-        loop_of = functools.partial(run_two_process, transport=transport)
-        where = f"two processes over {transport} (this host only)"
+        run_two_process(0.2, policies[0], transport=transport, pin=pin)  # warm-up: the nodes' caches
+        loop_of = functools.partial(run_two_process, transport=transport, pin=pin)
+        where = f"two processes over {transport} (this host only){', pinned' if pin else ''}"
     else:
         run_loop(fw, 0.2)  # warm-up: JIT caches, imports, the bus
         loop_of = functools.partial(run_loop, fw)
@@ -388,6 +402,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the loop as two hil-node processes over --transport (this host only)")
     ap.add_argument("--transport", choices=TRANSPORTS, default=None,
                     help=f"the bus of --two-process (default {TRANSPORTS[0]})")
+    ap.add_argument("--pin", action="store_true",
+                    help="with --two-process: the plant on one CPU, the firmware on another")
     ap.add_argument("--transport-study", action="store_true",
                     help="compare the transports on a bare two-process ping-pong against the floor")
     ap.add_argument("--echo", nargs=2, metavar=("TRANSPORT", "CHANNEL"), help=argparse.SUPPRESS)
@@ -398,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
         return echo(*a.echo)
     if a.transport is not None and not a.two_process:
         ap.error("--transport: only with --two-process (--transport-study compares every transport)")
+    if a.pin and not a.two_process:
+        ap.error("--pin: only with --two-process (one process has one node thread)")
     if not (math.isfinite(a.seconds) and a.seconds >= 0.01):
         ap.error(f"--seconds = {a.seconds!r}: must be a finite number >= 0.01 s")
     if a.repeat < 1:
@@ -414,7 +432,8 @@ def main(argv: list[str] | None = None) -> int:
         for p in policies:
             transport_study(p, a.seconds, a.repeat, a.rt_priority)
     else:
-        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport or TRANSPORTS[0])
+        compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport or TRANSPORTS[0],
+                a.pin)
     print(f"({time.perf_counter() - t:.0f} s)")
     return 0
 

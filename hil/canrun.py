@@ -275,13 +275,9 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
 
     The firmware's safe state (``fw.safe_state``) is also the plant driver's state on its command timeout.
 
-    The order of period ``k``, as with one node per process (:func:`run_node`): the plant takes the PWM
-    frames of period ``k - 1`` and steps through that period, the host's CLEAR_FAULT and junk frames and the
-    plant's counts of period ``k`` go out, and that is the paced tick; the firmware then answers the counts
-    and the host drains the bus (its log, its load count) before the next tick. In real time the pacing
-    figures' ``work`` is therefore the plant's tick alone; the firmware's ISR and the host's drain use the
-    time left of the period, and when they overrun it the next tick starts late (its lateness). The
-    simulated loop is that of :func:`hil.loop.simulate` either way.
+    In real time a paced tick holds all of this process's work of the period: the plant's counts, the
+    firmware's answer, the plant's step and the host's drain (with one node per process, :func:`run_node`,
+    each process's tick holds its own work only).
 
     Returns
     -------
@@ -337,24 +333,18 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 t = k * dt
                 now[0] = t
                 pacer.wait(k)
-                if k > 0:  # the previous period's answer: the plant steps through it, at that period's time
-                    now[0] = t - dt
-                    pln.step(k - 1, timeout)
-                    now[0] = t
                 if k in clear_ticks:
                     host.send_clear(t)
                 pln.send_counts(k)
                 if junk is not None and (n_junk := junk(t)) > 0:
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
-                on_time = pacer.done(k)
-                fwn.step(k, timeout)  # the firmware answers between the plant's ticks, as in two processes
+                fwn.step(k, timeout)
+                pln.step(k, timeout)
                 host.drain(t)
                 ticks = k + 1
-                if not on_time:
+                if not pacer.done(k):
                     stopped = "overload"
                     break
-            pln.step(ticks - 1, timeout)  # the plant takes the last answer (a run that stopped too)
-            host.drain((ticks - 1) * dt)
         except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
             stopped = "interrupted"
         finally:

@@ -165,34 +165,3 @@ def test_frame_log_never_replaces_a_file_and_marks_an_unfinished_run(fw, tmp_pat
     with pytest.raises(ValueError, match="broken.partial.blf: exists"):
         FrameLog(tmp_path / "broken.blf")
 
-
-def test_in_real_time_the_firmware_answers_between_the_plant_ticks(fw, monkeypatch) -> None:
-    """One process, real time: a paced tick holds the plant's work only (the previous period's answer, then
-    this period's counts); the firmware's ISR runs after the tick, before the next deadline, where a firmware
-    in another process would run. The order of every period, from the pacer's and the firmware's calls."""
-    from hil import canrun
-    from hil.nodes import FirmwareNode
-
-    events: list[tuple[str, int]] = []
-
-    class Spy(Realtime):
-        def wait(self, k: int) -> None:
-            super().wait(k)
-            events.append(("tick", k))
-
-        def done(self, k: int) -> bool:
-            events.append(("done", k))
-            return super().done(k)
-
-    step = FirmwareNode.step
-
-    def spied_step(self, k, *args, **kwargs):
-        events.append(("firmware", k))
-        return step(self, k, *args, **kwargs)
-
-    monkeypatch.setattr(canrun, "Realtime", Spy)
-    monkeypatch.setattr(FirmwareNode, "step", spied_step)
-    res = run_can(fw, seconds=0.05, mode="realtime", interface="virtual", channel="between-ticks",
-                  overrun_budget=10**6, host_floor_s=0)
-    assert res.summary["stop_reason"] == "completed"
-    assert events == [(what, k) for k in range(50) for what in ("tick", "done", "firmware")]
