@@ -164,4 +164,3 @@ def test_frame_log_never_replaces_a_file_and_marks_an_unfinished_run(fw, tmp_pat
     assert log.close(complete=False) == tmp_path / "broken.partial.blf" and log.close(False) is None
     with pytest.raises(ValueError, match="broken.partial.blf: exists"):
         FrameLog(tmp_path / "broken.blf")
-

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import threading
 import time
 
 import can
@@ -93,24 +92,19 @@ def test_pwm_frame_with_an_unknown_driver_state_is_refused() -> None:
 
 
 @pytest.mark.parametrize(("dying", "survivor"), [("plant", "firmware"), ("firmware", "plant")])
-def test_a_silent_peer_is_detected_within_the_peer_timeout(fw, dying: str, survivor: str) -> None:
+def test_a_silent_peer_is_detected_within_the_peer_timeout(fw, dying: str, survivor: str,
+                                                           in_two_threads) -> None:
     """Two nodes on one virtual bus in two threads; one ends after 0.3 s of a 3 s run (as a process that
     died). The survivor stops within the peer timeout (plus a period's work), names the silent node, and
     leaves the drive in the safe state."""
     ch, peer_timeout = f"safe-{next(_chan)}", 0.4
-    out: dict[str, tuple] = {}
 
-    def run(role: str, seconds: float) -> None:
-        res = run_node(role, fw, seconds=seconds, interface="virtual", channel=ch,
+    def run(role: str) -> tuple:
+        res = run_node(role, fw, seconds=3.0 if role == survivor else 0.3, interface="virtual", channel=ch,
                        peer_timeout_s=peer_timeout)
-        out[role] = (res, time.perf_counter())
+        return res, time.perf_counter()
 
-    threads = [threading.Thread(target=run, args=(survivor, 3.0)),
-               threading.Thread(target=run, args=(dying, 0.3))]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=120)
+    out = in_two_threads(run)
     res, t_exit = out[survivor]
     s = res.summary
     assert s["stop_reason"] == "peer_lost" and s["peer_lost"]["silent_node"] == dying
