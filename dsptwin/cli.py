@@ -647,7 +647,8 @@ def _can_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, as fast as possible) or realtime (wall-clock 1 kHz)")
     p.add_argument("--interface", default="auto",
-                   help="python-can interface: auto (vcan0 if up, else virtual), socketcan, virtual, pcan...")
+                   help="python-can interface: auto (vcan0 if up, else inproc), socketcan, inproc, hostcan, "
+                        "virtual, pcan...")
     p.add_argument("--channel", default=None, help="bus channel (e.g. vcan0, PCAN_USBBUS1)")
     p.add_argument("--bitrate", type=_bounded("bitrate", int, 10_000, 1_000_000, " bit/s"), default=1_000_000,
                    help="bit rate (default 1 Mbit/s)")
@@ -807,10 +808,10 @@ def build_parser() -> argparse.ArgumentParser:
         "hil", help="run firmware and plant nodes over CAN in one process",
         formatter_class=_HelpFormatter,
         description="The HIL loop: the firmware node and the plant node exchange the frames of "
-                    "hil/dsptwin.dbc over a python-can bus (vcan0 when it is up, else python-can's virtual "
-                    "bus), in lockstep (deterministic, equals the direct loop bit for bit) or at 1 kHz wall "
-                    "clock, with random frame faults, timed fault scenarios and a frame log. Exit code 3 "
-                    "when a real-time run stops on overload.",
+                    "hil/dsptwin.dbc over a python-can bus (vcan0 when it is up, else the twin's "
+                    "in-process bus inproc), in lockstep (deterministic, equals the direct loop bit for bit) "
+                    "or at 1 kHz wall clock, with random frame faults, timed fault scenarios and a frame "
+                    "log. Exit code 3 when a real-time run stops on overload.",
         epilog="examples:\n"
                "  dsptwin hil --interface socketcan --channel vcan0 --mode realtime --log runs/run.blf\n"
                "  dsptwin hil --drop 0.05 --json\n"
@@ -829,7 +830,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_HelpFormatter,
         description="Run one node of the HIL loop in this process; the other runs in another process or "
                     "on real hardware on the same bus (socketcan, hostcan, udp_multicast, or an adapter: not "
-                    "python-can's in-process virtual bus). A node whose peer is silent for --peer-timeout "
+                    "an in-process bus, inproc or virtual). A node whose peer is silent for --peer-timeout "
                     "puts the drive in its safe state and exits with code 3.",
         epilog="example (two terminals):\n"
                "  dsptwin hil-node plant --interface socketcan --channel vcan0\n"

@@ -1,8 +1,9 @@
 """Opening a python-can bus from ``--interface auto|socketcan|virtual|<any python-can interface>``.
 
-``auto`` picks SocketCAN on ``vcan0`` when that interface exists and is up, else python-can's in-process
-``virtual`` bus (which connects only buses of the same process: :func:`check_cross_process` refuses it for a
-run with one node per process).
+``auto`` picks SocketCAN on ``vcan0`` when that interface exists and is up, else the twin's in-process bus
+``inproc`` (:mod:`hil.inproc`: python-can's ``virtual`` bus without its deep copy per frame). Both in-process
+buses (:data:`IN_PROCESS_INTERFACES`) connect only buses of the same process: :func:`check_cross_process`
+refuses them for a run with one node per process.
 
 Every problem of opening a bus is a :class:`BusError` (a ValueError, so the CLI prints it as one line and
 exits 2) that says what to do: an unknown interface (with the nearest name), a missing Python package of an
@@ -28,13 +29,15 @@ import can
 
 from hil.hostcan import DEFAULT_GROUP as HOSTCAN_GROUP
 from hil.hostcan import HostCanBus
+from hil.inproc import DEFAULT_CHANNEL as INPROC_CHANNEL
+from hil.inproc import InProcessBus
 from hil.names import did_you_mean
 
 __all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES",
-           "UDP_MULTICAST_HOP_LIMIT", "VCAN", "VIRTUAL_CHANNEL", "check_cross_process", "install_hint",
-           "link_up", "open_bus", "resolve"]
+           "TWIN_INTERFACES", "UDP_MULTICAST_HOP_LIMIT", "VCAN", "VIRTUAL_CHANNEL", "check_cross_process",
+           "install_hint", "link_up", "open_bus", "resolve"]
 
-VIRTUAL_CHANNEL = "dsptwin"
+VIRTUAL_CHANNEL = INPROC_CHANNEL
 #: udp_multicast's IP hop limit (TTL): 0 keeps every frame on this host (ip(7): "0 means restricted to the
 #: same host"; IPv6 likewise, RFC 3493), where python-can's 1 sends it to the local network; the nodes of a
 #: twin run on one machine. Pass ``hop_limit`` to :func:`open_bus` to span hosts.
@@ -73,7 +76,9 @@ DRIVER_LIBRARIES: dict[str, str] = {
     "usb2can": "8devices USB2CAN driver (Windows only)",
 }
 
-IN_PROCESS_INTERFACES = frozenset({"virtual"})  # buses that only reach other buses of the same process
+IN_PROCESS_INTERFACES = frozenset({"inproc", "virtual"})  # buses that only reach buses of the same process
+TWIN_INTERFACES = {"hostcan": HostCanBus, "inproc": InProcessBus}
+"""The twin's own python-can buses, opened directly (also before their entry points are installed)."""
 
 _CROSS_PROCESS_ADVICE = (
     "--interface socketcan --channel vcan0 (scripts/setup_vcan.sh brings vcan0 up, on a kernel with vcan) "
@@ -105,7 +110,7 @@ def _default_channel(interface: str) -> str | None:
         return UdpMulticastBus.DEFAULT_GROUP_IPv4
     if interface == "hostcan":
         return HOSTCAN_GROUP
-    return {"socketcan": VCAN, "virtual": VIRTUAL_CHANNEL}.get(interface)
+    return {"socketcan": VCAN, "virtual": VIRTUAL_CHANNEL, "inproc": INPROC_CHANNEL}.get(interface)
 
 
 def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, str]:
@@ -114,10 +119,11 @@ def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, s
     Parameters
     ----------
     interface : str
-        ``auto``, ``socketcan``, ``virtual`` or any name in ``can.interfaces.VALID_INTERFACES``.
+        ``auto``, ``socketcan``, ``inproc``, ``hostcan``, ``virtual`` or any name in
+        ``can.interfaces.VALID_INTERFACES``.
     channel : str, optional
-        Channel; defaults: ``vcan0`` for socketcan, ``dsptwin`` for virtual, python-can's IPv4 group for
-        udp_multicast.
+        Channel; defaults: ``vcan0`` for socketcan, ``dsptwin`` for inproc and virtual, the twin's group for
+        hostcan, python-can's IPv4 group for udp_multicast.
 
     Raises
     ------
@@ -129,9 +135,9 @@ def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, s
             return "socketcan", VCAN
         if channel is not None and link_up(channel):
             return "socketcan", channel
-        return "virtual", channel or VIRTUAL_CHANNEL
-    known = can.interfaces.VALID_INTERFACES | {"hostcan"}  # the twin's own, even before its entry point is
-    valid = sorted(known)                                  # installed (an editable install made earlier)
+        return "inproc", channel or INPROC_CHANNEL
+    known = can.interfaces.VALID_INTERFACES | set(TWIN_INTERFACES)  # the twin's own, even before their entry
+    valid = sorted(known)                                            # points are (an older editable install)
     if interface not in known:
         raise BusError(f"interface = {interface!r} is not a python-can interface"
                        f"{did_you_mean(interface, ['auto', *valid])}; allowed are 'auto' or one of {valid}")
@@ -150,13 +156,14 @@ def check_cross_process(interface: str = "auto", channel: str | None = None) -> 
     Raises
     ------
     BusError
-        When the interface (given, or picked by ``auto``) is python-can's ``virtual`` bus, naming the
-        interfaces that cross processes.
+        When the interface (given, or picked by ``auto``) is an in-process bus (``inproc``, ``virtual``),
+        naming the interfaces that cross processes.
     """
     iface, chan = resolve(interface, channel)
     if iface in IN_PROCESS_INTERFACES:
-        how = (f"found no {channel or VCAN} that is up and fell back to python-can's virtual bus"
-               if interface == "auto" else "is python-can's virtual bus")
+        what = "the twin's in-process bus" if iface == "inproc" else "python-can's virtual bus"
+        how = (f"found no {channel or VCAN} that is up and fell back to {what}" if interface == "auto"
+               else f"is {what}")
         raise BusError(f"interface {interface!r} {how}, which only connects buses of one process: a node "
                        f"in another process would never hear this one. For one node per process use "
                        f"{_CROSS_PROCESS_ADVICE}; or run both nodes in one process with 'dsptwin hil'")
@@ -292,7 +299,7 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     interface, channel : str
         See :func:`resolve`.
     bitrate : int
-        Bit rate for real adapters (not passed to vcan, virtual, hostcan and udp_multicast), 10 kbit/s ..
+        Bit rate for real adapters (not passed to vcan, inproc, virtual, hostcan, udp_multicast), 10 kbit/s ..
         1 Mbit/s.
     **kwargs
         Passed to ``can.Bus`` (e.g. adapter options); udp_multicast's ``hop_limit`` defaults to
@@ -311,7 +318,7 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     iface, chan = resolve(interface, channel)
     if iface == "socketcan" and (SYSFS_NET / chan).exists() and not link_up(chan):
         raise BusError(f"interface 'socketcan': {chan!r} exists but is down: sudo ip link set up {chan}")
-    if iface in ("socketcan", "virtual", "hostcan"):
+    if iface in ("socketcan", "virtual", *TWIN_INTERFACES):
         kwargs = {"receive_own_messages": False, **kwargs}
     elif iface == "udp_multicast":
         kwargs = {"hop_limit": UDP_MULTICAST_HOP_LIMIT, **kwargs}
@@ -320,8 +327,8 @@ def open_bus(interface: str = "auto", channel: str | None = None, bitrate: int =
     records: list[logging.LogRecord] = []
     try:
         with _backend_notes() as records:
-            if iface == "hostcan":
-                return HostCanBus(chan, **kwargs)
+            if iface in TWIN_INTERFACES:
+                return TWIN_INTERFACES[iface](chan, **kwargs)
             return can.Bus(interface=iface, channel=chan, **kwargs)
     except (ImportError, NotImplementedError, NameError) as exc:  # CanInterfaceNotImplementedError included
         raise BusError(_unavailable(iface, exc, [r.getMessage() for r in records])) from exc

@@ -31,7 +31,7 @@ import can
 import numpy as np
 
 from firmware.registry import Firmware, make_firmware
-from hil.bus import open_bus, resolve
+from hil.bus import IN_PROCESS_INTERFACES, open_bus, resolve
 from hil.busload import bus_load, measured_load, protocol_frames
 from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
 from hil.logs import FrameLog
@@ -102,8 +102,8 @@ def _rx_timeout(iface: str, mode: str, rx_timeout_s: float | None, dt: float) ->
         if not (math.isfinite(rx_timeout_s) and rx_timeout_s >= 0):
             raise ValueError(f"rx_timeout_s = {rx_timeout_s!r}: must be a finite number >= 0 s")
         return rx_timeout_s
-    if iface == "virtual":
-        return 0.0  # python-can's virtual bus delivers synchronously within the process
+    if iface in IN_PROCESS_INTERFACES:
+        return 0.0  # an in-process bus delivers synchronously within the process
     return 0.05 if mode == "lockstep" else 0.4 * dt
 
 
@@ -260,7 +260,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         Realtime overruns tolerated before the run stops (default: twice the host floor's over the run, at
         least 0.1 % of the ticks; 0.1 % without a floor).
     rx_timeout_s : float, optional
-        How long each node waits for the other's frame (default 0 on the virtual bus, else 50 ms in lockstep
+        How long each node waits for the other's frame (default 0 on an in-process bus, else 50 ms in lockstep
         and 0.4 periods in real time).
     rt_priority : int, optional
         Realtime mode: SCHED_FIFO at this priority when permitted (see :class:`hil.pacing.Realtime`).
@@ -352,7 +352,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         for b in (fw_bus, pl_bus):
             if isinstance(b, FaultyBus):
                 b.flush_held()
-        host.drain(ticks * dt, 0.0 if iface == "virtual" else 0.05)
+        host.drain(ticks * dt, 0.0 if iface in IN_PROCESS_INTERFACES else 0.05)
         host.close(stopped == "completed")
         sim_s = ticks * dt
         summary = {

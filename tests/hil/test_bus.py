@@ -16,6 +16,7 @@ import pytest
 
 from hil import bus
 from hil.bus import UDP_MULTICAST_HOP_LIMIT, BusError, check_cross_process, install_hint, open_bus, resolve
+from hil.inproc import InProcessBus
 
 ROOT = Path(__file__).resolve().parents[2]
 NO_SOCKETCAN = ("interface 'socketcan': this kernel has no SocketCAN ([Errno 97] Address family not "
@@ -303,13 +304,19 @@ def test_default_channels(sysfs):
     assert resolve("socketcan") == ("socketcan", "vcan0")
     assert resolve("virtual") == ("virtual", "dsptwin")
     assert resolve("udp_multicast") == ("udp_multicast", UdpMulticastBus.DEFAULT_GROUP_IPv4)
-    assert resolve("auto") == ("virtual", "dsptwin")  # no vcan0 in this sysfs
+    assert resolve("inproc") == ("inproc", "dsptwin")
+    assert resolve("auto") == ("inproc", "dsptwin")  # no vcan0 in this sysfs: the twin's in-process bus
+    bus = open_bus("auto")
+    try:
+        assert isinstance(bus, InProcessBus)
+    finally:
+        bus.shutdown()
     sysfs("vcan0", "0x1")
     assert resolve("auto") == ("socketcan", "vcan0")
 
 
 # --------------------------------------------------------------------------------------- across processes
-def test_the_virtual_bus_is_refused_for_one_node_per_process(sysfs):
+def test_the_in_process_buses_are_refused_for_one_node_per_process(sysfs):
     with pytest.raises(BusError) as exc:
         check_cross_process("virtual")
     assert str(exc.value) == (
@@ -318,10 +325,12 @@ def test_the_virtual_bus_is_refused_for_one_node_per_process(sysfs):
         "--channel vcan0 (scripts/setup_vcan.sh brings vcan0 up, on a kernel with vcan) or --interface "
         "hostcan (several processes of this host, any kernel); or run both nodes in one process with "
         "'dsptwin hil'")
+    with pytest.raises(BusError, match="^interface 'inproc' is the twin's in-process bus, which only conn"):
+        check_cross_process("inproc")
     with pytest.raises(BusError) as exc:
         check_cross_process("auto")  # the README's two-process example on a machine without vcan0
     assert str(exc.value).startswith("interface 'auto' found no vcan0 that is up and fell back to "
-                                     "python-can's virtual bus, which only connects buses of one process")
+                                     "the twin's in-process bus, which only connects buses of one process")
 
 
 def test_interfaces_that_cross_processes_pass(sysfs):

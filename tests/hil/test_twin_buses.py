@@ -1,0 +1,275 @@
+"""The twin's own python-can buses, ``hostcan`` (processes of one host) and ``inproc`` (threads of one
+process): one contract, the same tests. What only one of them has is tested beside it
+(``test_hostcan.py``, and the ``inproc`` tests at the end here).
+
+Every bus here is opened in this process (hostcan: multicast at TTL 0 on the loopback, nothing leaves the
+machine).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware.registry import make_firmware
+from hil.bus import resolve
+from hil.canrun import run_can, run_node
+from hil.hostcan import DEFAULT_GROUP, HostCanBus
+from hil.inproc import DEFAULT_CHANNEL, InProcessBus
+
+# Channels of this test session only: a CLI run or another session on this host never shares them.
+_PID = f"{os.getpid() >> 8 & 0xFF}.{os.getpid() & 0xFF}"
+BUSES = {"hostcan": (HostCanBus, f"239.75.{_PID}", f"239.76.{_PID}", DEFAULT_GROUP),
+         "inproc": (InProcessBus, f"twin-bus-test-{_PID}", f"twin-bus-other-{_PID}", DEFAULT_CHANNEL)}
+"""Per interface: the bus class, a channel, another channel, the default channel."""
+KINDS = sorted(BUSES)
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+FIELDS = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
+          "error_state_indicator", "dlc")
+
+
+def _open(kind: str, other: bool = False, **kwargs: object) -> can.BusABC:
+    cls, chan, other_chan, _ = BUSES[kind]
+    return cls(other_chan if other else chan, **kwargs)
+
+
+@pytest.fixture(params=KINDS)
+def kind(request) -> str:
+    return request.param
+
+
+@pytest.fixture
+def pair(kind):
+    """Two buses on one channel, shut down after the test."""
+    a, b = _open(kind), _open(kind)
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
+@st.composite
+def frames(draw) -> can.Message:
+    fd = draw(st.booleans())
+    extended = draw(st.booleans())
+    remote = not fd and draw(st.booleans())
+    length = draw(st.sampled_from(FD_LENGTHS if fd else FD_LENGTHS[:9]))
+    return can.Message(arbitration_id=draw(st.integers(0, (1 << 29 if extended else 1 << 11) - 1)),
+                       is_extended_id=extended, is_remote_frame=remote, is_fd=fd,
+                       is_error_frame=not remote and draw(st.booleans()), check=True,
+                       bitrate_switch=fd and draw(st.booleans()),
+                       error_state_indicator=fd and draw(st.booleans()),
+                       dlc=length, data=None if remote else draw(st.binary(min_size=length, max_size=length)))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@given(frame=frames())
+def test_a_frame_arrives_unchanged_at_the_other_bus(kind, frame):
+    a, b = _open(kind), _open(kind)
+    try:
+        a.send(frame)
+        got = b.recv(2.0)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert got is not None
+    assert {f: getattr(got, f) for f in FIELDS} == {f: getattr(frame, f) for f in FIELDS}
+    assert bytes(got.data) == bytes(frame.data)
+    assert got.channel == BUSES[kind][1] and got.is_rx and abs(got.timestamp - time.time()) < 5.0
+
+
+def test_a_bus_does_not_hear_its_own_frames_unless_asked(kind, pair):
+    """SocketCAN's default (own frames not received back); receive_own_messages=True delivers them."""
+    a, b = pair
+    a.send(can.Message(arbitration_id=0x10, data=b"\x01", is_extended_id=False))
+    assert b.recv(2.0).arbitration_id == 0x10
+    assert a.recv(0.05) is None
+    echo = _open(kind, receive_own_messages=True)
+    try:
+        echo.send(can.Message(arbitration_id=0x11, data=b"\x02", is_extended_id=False))
+        assert echo.recv(2.0).arbitration_id == 0x11
+    finally:
+        echo.shutdown()
+    assert b.recv(2.0).arbitration_id == 0x11  # the others hear it as well
+
+
+def test_buses_on_other_channels_do_not_hear_each_other(kind, pair):
+    a, b = pair
+    other = _open(kind, other=True)
+    try:
+        other.send(can.Message(arbitration_id=0x20, is_extended_id=False))
+        a.send(can.Message(arbitration_id=0x21, is_extended_id=False))
+        assert b.recv(2.0).arbitration_id == 0x21
+        assert b.recv(0.05) is None and other.recv(0.05) is None
+    finally:
+        other.shutdown()
+
+
+def test_recv_waits_at_most_its_timeout(pair):
+    a, _ = pair
+    t = time.perf_counter()
+    assert a.recv(0.0) is None
+    assert a.recv(0.05) is None
+    assert 0.04 <= time.perf_counter() - t < 1.0
+
+
+@pytest.mark.parametrize("frame, message", [
+    (dict(arbitration_id=1, data=bytes(12)), "data length = 12: CAN allows 0 .. 8 bytes"),
+    (dict(arbitration_id=1, data=bytes(10), is_fd=True), "data length = 10: CAN allows 0 .. 8 bytes, CAN FD"),
+    (dict(arbitration_id=0x800), "arbitration_id = 0x800: must be in 0 .. 0x7ff for a standard ID"),
+    (dict(arbitration_id=1 << 29, is_extended_id=True),
+     "arbitration_id = 0x20000000: must be in 0 .. 0x1fffffff for an extended ID"),
+    (dict(arbitration_id=-1), "arbitration_id = -0x1: must be in 0 .. 0x7ff"),
+    (dict(arbitration_id=1, is_remote_frame=True, is_fd=True), "a remote frame cannot be an FD or an error"),
+    (dict(arbitration_id=1, bitrate_switch=True), "bitrate_switch and error_state_indicator exist only on"),
+])
+def test_a_frame_that_is_not_a_can_frame_is_refused(kind, pair, frame, message):
+    """The checks python-can's own Message(check=True) makes, on a frame built without them."""
+    a, b = pair
+    with pytest.raises(can.CanOperationError, match=f"{kind} {BUSES[kind][1]}: {message}"):
+        a.send(can.Message(**{"is_extended_id": False, **frame}, check=False))
+    assert b.recv(0.05) is None
+
+
+def test_a_shut_down_bus_says_so(kind, pair):
+    a, _ = pair
+    a.shutdown()
+    a.shutdown()  # a second call does nothing
+    for op in (lambda: a.send(can.Message(arbitration_id=1, is_extended_id=False)), lambda: a.recv(0.0)):
+        with pytest.raises(can.CanOperationError, match=f"{kind} {BUSES[kind][1]}: the bus is shut down"):
+            op()
+
+
+def test_recv_without_timeout_waits_for_the_next_frame(pair):
+    a, b = pair
+    sender = threading.Timer(0.1, a.send, (can.Message(arbitration_id=0x40, is_extended_id=False),))
+    sender.start()
+    try:
+        got = b.recv(None)
+    finally:
+        sender.join()
+    assert got.arbitration_id == 0x40
+
+
+def test_filters_pass_only_the_frames_asked_for(kind):
+    a, b = _open(kind), _open(kind, can_filters=[{"can_id": 0x50, "can_mask": 0x7FF}])
+    try:
+        for fid in (0x51, 0x50):
+            a.send(can.Message(arbitration_id=fid, is_extended_id=False))
+        assert b.recv(2.0).arbitration_id == 0x50
+        assert b.recv(0.05) is None
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_python_can_finds_it_by_name(kind):
+    """The entry point: can.Bus(interface=...) and the CLI's resolve() (default channel)."""
+    cls, chan, _, default = BUSES[kind]
+    assert kind in can.interfaces.VALID_INTERFACES
+    assert resolve(kind) == (kind, default)
+    bus = can.Bus(interface=kind, channel=chan)
+    try:
+        assert isinstance(bus, cls)
+    finally:
+        bus.shutdown()
+
+
+def test_the_lockstep_loop_over_it_is_the_loop_over_the_virtual_bus(kind):
+    """The same 0.3 s lockstep run, bit for bit: the transport changes nothing the loop computes."""
+    fw = make_firmware("pid", "fixed")
+    runs = [run_can(fw, seconds=0.3, interface=iface, channel=chan)
+            for iface, chan in (("virtual", "twin-bus-loop"), (kind, BUSES[kind][1]))]
+    for name in ("q_true", "q_meas", "volts"):
+        np.testing.assert_array_equal(getattr(runs[0].trace, name), getattr(runs[1].trace, name))
+    assert runs[1].summary["stop_reason"] == "completed"
+    assert runs[1].summary["transport"]["interface"] == kind
+
+
+def test_two_nodes_of_their_own_over_it_are_the_one_process_loop(kind, in_two_threads):
+    """run_node per role, in two threads of this process (as two processes would be, for hostcan): the
+    same trace, bit for bit, as both nodes in one loop, and every period's frames taken."""
+    fw = make_firmware("pid", "fixed")
+    seconds, n = 0.3, 300
+    chan = BUSES[kind][1]
+    out = in_two_threads(lambda role: run_node(role, fw, seconds=seconds, interface=kind, channel=chan,
+                                               peer_timeout_s=5.0))
+    one = run_can(fw, seconds=seconds, interface="virtual", channel="twin-bus-nodes")
+    plant, firmware = out["plant"], out["firmware"]
+    assert plant.summary["stop_reason"] == firmware.summary["stop_reason"] == "completed"
+    np.testing.assert_array_equal(plant.trace.q_true, one.trace.q_true)
+    assert plant.summary["frames"]["received"]["plant"]["PWM"]["ok"] == n
+    assert firmware.summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == n
+
+
+# inproc only -------------------------------------------------------------------------------------------
+
+
+def test_inproc_hands_each_receiver_its_own_copy():
+    """A sender may reuse its frame object (FrameCodec does); two receivers never share one either."""
+    a, b, c = (_open("inproc") for _ in range(3))
+    try:
+        frame = can.Message(arbitration_id=0x60, data=b"\x01\x02", is_extended_id=False)
+        a.send(frame)
+        frame.data[0] = 0xFF
+        got_b, got_c = b.recv(0.0), c.recv(0.0)
+        assert bytes(got_b.data) == bytes(got_c.data) == b"\x01\x02"
+        got_b.data[1] = 0xEE
+        assert bytes(got_c.data) == b"\x01\x02" and got_b is not got_c
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+
+
+def test_inproc_keeps_each_senders_order_across_threads():
+    """Two threads send 2,000 numbered frames each at once: every frame arrives once, in its sender's
+    order, at a receiver that blocks in a third thread."""
+    n = 2000
+    senders = [_open("inproc"), _open("inproc")]
+    rx = _open("inproc")
+    got: list[can.Message] = []
+
+    def receive() -> None:
+        while len(got) < 2 * n and (msg := rx.recv(5.0)) is not None:
+            got.append(msg)
+
+    def send(i: int) -> None:
+        for k in range(n):
+            senders[i].send(can.Message(arbitration_id=i, data=k.to_bytes(2, "little"), is_extended_id=False))
+
+    threads = [threading.Thread(target=receive), *(threading.Thread(target=send, args=(i,)) for i in (0, 1))]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30.0)
+    finally:
+        for bus in (*senders, rx):
+            bus.shutdown()
+    for i in (0, 1):
+        assert [int.from_bytes(m.data, "little") for m in got if m.arbitration_id == i] == list(range(n))
+
+
+def test_inproc_shutdown_wakes_a_waiting_recv():
+    bus = _open("inproc")
+    errors: list[BaseException] = []
+
+    def wait() -> None:
+        try:
+            bus.recv(None)
+        except can.CanOperationError as exc:
+            errors.append(exc)
+
+    t = threading.Thread(target=wait, daemon=True)
+    t.start()
+    time.sleep(0.1)
+    bus.shutdown()
+    t.join(5.0)
+    assert not t.is_alive() and "the bus is shut down" in str(errors[0])
+
