@@ -3,14 +3,19 @@
 For each overrun policy (:data:`hil.pacing.OVERRUN_POLICIES`) and each repetition, in this order:
 
 1. the host floor before: :func:`hil.pacing.measure_host_floor`, the same pacer with no work;
-2. the loop: :func:`hil.canrun.run_can` (fixed-point PID, python-can ``virtual`` bus, ``mode="realtime"``,
-   an overrun budget that never stops the run), its ``summary["pacing"]``;
+2. the loop: :func:`hil.canrun.run_can` (fixed-point PID, ``mode="realtime"``, over ``--bus``: the twin's
+   ``inproc``, the one-process default, or python-can's ``virtual``; an overrun budget that never stops the
+   run), its ``summary["pacing"]``;
 3. the host floor after (the host's load drifts: the two floors bracket the loop).
 
 and prints the three, and the ratios loop / floor (the mean of the two floors) of the overrun fraction and of
 the p99 lateness; the issue-9 targets are at most 1.5 and 2. At the end, per policy: the pooled overrun
-fractions and the median p99s over the repetitions, with their ratios. Overrun and lateness are defined in
-:mod:`hil.pacing`; the floor and the loop are measured the same way.
+fractions and the median p99s over the repetitions, with their ratios and a 95 % confidence interval of each
+(:func:`bootstrap_ci`: the repetitions resampled with replacement, so the host's drift between repetitions
+counts), and a verdict: the goal is met when the interval lies below the target, missed when it lies above,
+and not settled otherwise (then more or longer repetitions are needed: a 10 s run has 5-15 overruns, and the
+floor moves within minutes). Overrun and lateness are defined in :mod:`hil.pacing`; the floor and the loop
+are measured the same way.
 
 ``--spin-study`` instead compares busy-wait lengths (``spin_s``), floor and loop interleaved (one short run
 of each per value and round, so that every value sees the same host load); ``--host-study`` compares host
@@ -23,6 +28,9 @@ settings on the floor: the default, the process pinned to one CPU, a 1 ns timer 
 The plant node paces the loop, so its pacing is the loop's; the floors are measured by this process before
 and after, as for one process.
 
+``--bus-study`` compares the one-process buses (``inproc``, ``virtual``) on the lockstep loop: microseconds
+per tick, interleaved, best of each round, and the ratio.
+
 ``--transport-study`` measures what a transport alone costs a two-process loop: this process paces a bare
 ping-pong (one frame out per tick, wait for a second process's echo) on the same pacer, between floors, per
 transport and round; the round trip is the tick's work.
@@ -30,6 +38,8 @@ transport and round; the round trip is the tick's work.
 Usage::
 
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3
+    python benchmarks/realtime_pacing.py --seconds 5 --repeat 30 --policy skip        # a settled ratio
+    python benchmarks/realtime_pacing.py --bus-study --seconds 3 --repeat 5
     python benchmarks/realtime_pacing.py --seconds 10 --policy skip --rt-priority 50
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process [--pin]
     python benchmarks/realtime_pacing.py --transport-study --seconds 10 --repeat 2
@@ -56,6 +66,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from anywhere
@@ -92,12 +103,33 @@ def pacer_options(**options: object) -> Iterator[dict]:
         canrun.Realtime = original
 
 
-def run_loop(fw: object, seconds: float, **options: object) -> dict:
-    """The realtime loop over the virtual bus; its ``summary["pacing"]``."""
+ONE_PROCESS_BUSES = ("inproc", "virtual")
+"""The buses of the one-process loop (``--bus``); the first is the one-process default of ``dsptwin hil``."""
+
+
+def run_loop(fw: object, seconds: float, bus: str = ONE_PROCESS_BUSES[0], **options: object) -> dict:
+    """The realtime loop in one process over ``bus``; its ``summary["pacing"]``."""
     with pacer_options(**options) as kwargs:
-        res = canrun.run_can(fw, seconds=seconds, mode="realtime", interface="virtual",
+        res = canrun.run_can(fw, seconds=seconds, mode="realtime", interface=bus,
                              channel="realtime-pacing", overrun_budget=BUDGET, **kwargs)
     return {**res.summary["pacing"], "ticks": res.summary["ticks"]}
+
+
+def bus_study(seconds: float, repeat: int) -> None:
+    """Lockstep microseconds per tick of the one-process loop per bus, interleaved round by round."""
+    fw = make_firmware("pid", "fixed")
+    per_tick: dict[str, list[float]] = {b: [] for b in ONE_PROCESS_BUSES}
+    for bus in ONE_PROCESS_BUSES:  # warm-up
+        canrun.run_can(fw, seconds=0.2, interface=bus, channel="bus-study")
+    for _ in range(repeat):
+        for bus in ONE_PROCESS_BUSES:
+            res = canrun.run_can(fw, seconds=seconds, interface=bus, channel="bus-study")
+            per_tick[bus].append(1e6 / res.summary["pacing"]["ticks_per_s"])
+    base = min(per_tick[ONE_PROCESS_BUSES[-1]])
+    print(f"bus study, lockstep, pid/fixed, {repeat} x {seconds:g} s interleaved (us per tick: best, median)")
+    for bus, us in per_tick.items():
+        print(f"  {bus:<8} {min(us):6.1f} {statistics.median(us):6.1f} us  ratio to "
+              f"{ONE_PROCESS_BUSES[-1]} {min(us) / base:4.2f}")
 
 
 TWO_PROCESS_CHANNEL = "239.74.163.9"
@@ -274,18 +306,50 @@ def line(name: str, s: dict) -> str:
     return text
 
 
+def pooled_ratios(rounds: list[tuple[list[dict], dict]]) -> tuple[float, float]:
+    """Loop / floor of the pooled overrun fraction (all ticks) and of the median p99 lateness, over
+    ``rounds`` of (the round's floors, its loop run)."""
+    floors = [f for fl, _ in rounds for f in fl]
+    loops = [lp for _, lp in rounds]
+    f_frac = sum(s["overruns"] for s in floors) / sum(s["ticks"] for s in floors)
+    l_frac = sum(s["overruns"] for s in loops) / sum(s["ticks"] for s in loops)
+    return (ratio(l_frac, f_frac), ratio(statistics.median(s["lateness_p99_us"] for s in loops),
+                                         statistics.median(s["lateness_p99_us"] for s in floors)))
+
+
+def bootstrap_ci(rounds: list[tuple[list[dict], dict]], n_resamples: int = 4000, seed: int = 0,
+                 level: float = 0.95) -> list[tuple[float, float]]:
+    """A percentile bootstrap interval of each of :func:`pooled_ratios`: the rounds resampled with
+    replacement (a round keeps its floors with its loop run, so the host's drift between rounds is in the
+    interval, and overruns that come in bursts are not taken for independent events)."""
+    rng = np.random.default_rng(seed)
+    draws = np.array([pooled_ratios([rounds[i] for i in rng.integers(0, len(rounds), len(rounds))])
+                      for _ in range(n_resamples)])
+    tail = 100 * (1 - level) / 2
+    return [(float(np.percentile(d, tail)), float(np.percentile(d, 100 - tail))) for d in draws.T]
+
+
+def verdict(interval: tuple[float, float], target: float) -> str:
+    """``met`` when the whole interval is at or below ``target``, ``missed`` when above, else
+    ``not settled``."""
+    lo, hi = interval
+    return "met" if hi <= target else "missed" if lo > target else "not settled"
+
+
 def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None,
-            two_process: bool = False, transport: str = TRANSPORTS[0], pin: bool = False) -> None:
-    """Floor, loop, floor for each policy and repetition; ratios per run and pooled."""
+            two_process: bool = False, transport: str = TRANSPORTS[0], pin: bool = False,
+            bus: str = ONE_PROCESS_BUSES[0]) -> None:
+    """Floor, loop, floor for each policy and repetition; ratios per run and pooled, with their
+    intervals and verdicts."""
     fw = make_firmware("pid", "fixed")
     if two_process:
         run_two_process(0.2, policies[0], transport=transport, pin=pin)  # warm-up: the nodes' caches
         loop_of = functools.partial(run_two_process, transport=transport, pin=pin)
         where = f"two processes over {transport} (this host only){', pinned' if pin else ''}"
     else:
-        run_loop(fw, 0.2)  # warm-up: JIT caches, imports, the bus
-        loop_of = functools.partial(run_loop, fw)
-        where = "one process over the virtual bus"
+        run_loop(fw, 0.2, bus)  # warm-up: JIT caches, imports, the bus
+        loop_of = functools.partial(run_loop, fw, bus=bus)
+        where = f"one process over {bus}"
     pooled: dict[str, dict[str, list]] = {p: {"floor": [], "loop": []} for p in policies}
     print(f"{seconds:g} s per run, period 1 ms, spin_s {SPIN_S * 1e6:.0f} us, pid/fixed, {where}, "
           f"rt_priority {rt_priority}")
@@ -305,17 +369,21 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
                   f"(target <= {TARGET_P99_RATIO})")
             pooled[policy]["floor"] += [before, after]
             pooled[policy]["loop"].append(loop)
-    print("pooled over the repetitions (overrun fraction: all ticks; p99: median of the runs)")
+    print("pooled over the repetitions (overrun fraction: all ticks; p99: median of the runs; 95 % "
+          "intervals: the repetitions bootstrapped)")
     for policy, runs in pooled.items():
         fl, lp = runs["floor"], runs["loop"]
-        f_frac = sum(s["overruns"] for s in fl) / sum(s["ticks"] for s in fl)
-        l_frac = sum(s["overruns"] for s in lp) / sum(s["ticks"] for s in lp)
-        f_p99 = statistics.median(s["lateness_p99_us"] for s in fl)
-        l_p99 = statistics.median(s["lateness_p99_us"] for s in lp)
-        print(f"  {policy:<9} floor {100 * f_frac:5.2f} % p99 {f_p99:6.0f} us | loop {100 * l_frac:5.2f} % "
-              f"p99 {l_p99:6.0f} us | ratios {ratio(l_frac, f_frac):5.2f} (<= {TARGET_OVERRUN_RATIO}) "
-              f"{ratio(l_p99, f_p99):5.2f} (<= {TARGET_P99_RATIO})")
-
+        for name, group in (("floor", fl), ("loop", lp)):
+            overruns, ticks = sum(s["overruns"] for s in group), sum(s["ticks"] for s in group)
+            print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
+                  f"({100 * overruns / ticks:5.3f} %), p99 lateness "
+                  f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
+        rounds = [(fl[2 * i: 2 * i + 2], loop) for i, loop in enumerate(lp)]
+        targets = (TARGET_OVERRUN_RATIO, TARGET_P99_RATIO)
+        for name, value, interval, target in zip(("overrun", "p99"), pooled_ratios(rounds),
+                                                 bootstrap_ci(rounds), targets, strict=True):
+            print(f"  {policy:<9} {name:<7} ratio {value:5.2f} [{interval[0]:.2f}, {interval[1]:.2f}]: "
+                  f"{verdict(interval, target)} (target <= {target})")
 
 def spin_study(policy: str, seconds: float, repeat: int, spins: list[float]) -> None:
     """Floor and loop per ``spin_s``, interleaved round by round."""
@@ -404,6 +472,10 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"the bus of --two-process (default {TRANSPORTS[0]})")
     ap.add_argument("--pin", action="store_true",
                     help="with --two-process: the plant on one CPU, the firmware on another")
+    ap.add_argument("--bus", choices=ONE_PROCESS_BUSES, default=None,
+                    help=f"the bus of the one-process loop (default {ONE_PROCESS_BUSES[0]})")
+    ap.add_argument("--bus-study", action="store_true",
+                    help="compare the one-process buses on the lockstep loop (us per tick)")
     ap.add_argument("--transport-study", action="store_true",
                     help="compare the transports on a bare two-process ping-pong against the floor")
     ap.add_argument("--echo", nargs=2, metavar=("TRANSPORT", "CHANNEL"), help=argparse.SUPPRESS)
@@ -414,6 +486,8 @@ def main(argv: list[str] | None = None) -> int:
         return echo(*a.echo)
     if a.transport is not None and not a.two_process:
         ap.error("--transport: only with --two-process (--transport-study compares every transport)")
+    if a.bus is not None and a.two_process:
+        ap.error("--bus: only for the one-process loop (--transport is the bus of --two-process)")
     if a.pin and not a.two_process:
         ap.error("--pin: only with --two-process (one process has one node thread)")
     if not (math.isfinite(a.seconds) and a.seconds >= 0.01):
@@ -428,12 +502,14 @@ def main(argv: list[str] | None = None) -> int:
     elif a.host_study:
         for p in policies:
             host_study(p, a.seconds, a.repeat)
+    elif a.bus_study:
+        bus_study(a.seconds, a.repeat)
     elif a.transport_study:
         for p in policies:
             transport_study(p, a.seconds, a.repeat, a.rt_priority)
     else:
         compare(policies, a.seconds, a.repeat, a.rt_priority, a.two_process, a.transport or TRANSPORTS[0],
-                a.pin)
+                a.pin, a.bus or ONE_PROCESS_BUSES[0])
     print(f"({time.perf_counter() - t:.0f} s)")
     return 0
 

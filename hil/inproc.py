@@ -2,8 +2,8 @@
 
 What it is for: the one-process CAN loop (``dsptwin hil`` without vcan0), whose two nodes exchange four
 frames per period. python-can's ``virtual`` bus, the stock bus for that, hands each receiver a
-``copy.deepcopy`` of the frame through a ``queue.Queue``: about 26 us of a 90 us loop tick on this host
-(``benchmarks/realtime_pacing.py --bus-study`` measures the two side by side). An ``inproc`` bus gives each
+``copy.deepcopy`` of the frame through a ``queue.Queue``: about 40 % of a lockstep loop tick on the build
+host (``benchmarks/realtime_pacing.py --bus-study`` measures the two side by side). An ``inproc`` bus gives each
 receiver a new ``can.Message`` built from the sent one's fields (its own copy of the data, so a sender may
 reuse its frame object, as :class:`hil.protocol.FrameCodec` does), through a ``collections.deque``; a
 receiver that waits sleeps on an event that the sender sets only when someone waits.
