@@ -13,9 +13,9 @@ the p99 lateness; the issue-9 targets are at most 1.5 and 2. At the end, per pol
 fractions and the median p99s over the repetitions, with their ratios and a 95 % confidence interval of each
 (:func:`bootstrap_ci`: the repetitions resampled with replacement, so the host's drift between repetitions
 counts), and a verdict: the goal is met when the interval lies below the target, missed when it lies above,
-and not settled otherwise (then more or longer repetitions are needed: a 10 s run has 5-15 overruns, and the
-floor moves within minutes). Overrun and lateness are defined in :mod:`hil.pacing`; the floor and the loop
-are measured the same way.
+and not settled otherwise, or with fewer than :data:`MIN_ROUNDS` repetitions (a bootstrap of a few rounds
+spans little more than their range: a 10 s run has 5-15 overruns, and the floor moves within minutes).
+Overrun and lateness are defined in :mod:`hil.pacing`; the floor and the loop are measured the same way.
 
 ``--spin-study`` instead compares busy-wait lengths (``spin_s``), floor and loop interleaved (one short run
 of each per value and round, so that every value sees the same host load); ``--host-study`` compares host
@@ -29,7 +29,7 @@ The plant node paces the loop, so its pacing is the loop's; the floors are measu
 and after, as for one process.
 
 ``--bus-study`` compares the one-process buses (``inproc``, ``virtual``) on the lockstep loop: microseconds
-per tick, interleaved, best of each round, and the ratio.
+per tick, interleaved round by round; the best and the median over the rounds, and the ratio of the bests.
 
 ``--transport-study`` measures what a transport alone costs a two-process loop: this process paces a bare
 ping-pong (one frame out per tick, wait for a second process's echo) on the same pacer, between floors, per
@@ -74,7 +74,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from firmware.registry import make_firmware  # noqa: E402
 from hil import canrun  # noqa: E402
-from hil.bus import open_bus  # noqa: E402
+from hil.bus import IN_PROCESS_INTERFACES, ONE_PROCESS_DEFAULT, open_bus  # noqa: E402
 from hil.pacing import OVERRUN_POLICIES, SPIN_S, Realtime, measure_host_floor  # noqa: E402
 
 BUDGET = 10**9
@@ -103,8 +103,10 @@ def pacer_options(**options: object) -> Iterator[dict]:
         canrun.Realtime = original
 
 
-ONE_PROCESS_BUSES = ("inproc", "virtual")
-"""The buses of the one-process loop (``--bus``); the first is the one-process default of ``dsptwin hil``."""
+ONE_PROCESS_BUSES = (ONE_PROCESS_DEFAULT, *sorted(IN_PROCESS_INTERFACES - {ONE_PROCESS_DEFAULT}))
+"""The buses of the one-process loop (``--bus``), the default of ``dsptwin hil`` without vcan0 first."""
+MIN_ROUNDS = 10
+"""Repetitions below which :func:`verdict` says ``not settled`` whatever the interval."""
 
 
 def run_loop(fw: object, seconds: float, bus: str = ONE_PROCESS_BUSES[0], **options: object) -> dict:
@@ -329,10 +331,12 @@ def bootstrap_ci(rounds: list[tuple[list[dict], dict]], n_resamples: int = 4000,
     return [(float(np.percentile(d, tail)), float(np.percentile(d, 100 - tail))) for d in draws.T]
 
 
-def verdict(interval: tuple[float, float], target: float) -> str:
-    """``met`` when the whole interval is at or below ``target``, ``missed`` when above, else
-    ``not settled``."""
+def verdict(interval: tuple[float, float], target: float, rounds: int) -> str:
+    """``met`` when the whole interval is at or below ``target``, ``missed`` when above, else (or with
+    fewer than :data:`MIN_ROUNDS` ``rounds``) ``not settled``."""
     lo, hi = interval
+    if rounds < MIN_ROUNDS:
+        return f"not settled (fewer than {MIN_ROUNDS} repetitions)"
     return "met" if hi <= target else "missed" if lo > target else "not settled"
 
 
@@ -383,18 +387,20 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
         for name, value, interval, target in zip(("overrun", "p99"), pooled_ratios(rounds),
                                                  bootstrap_ci(rounds), targets, strict=True):
             print(f"  {policy:<9} {name:<7} ratio {value:5.2f} [{interval[0]:.2f}, {interval[1]:.2f}]: "
-                  f"{verdict(interval, target)} (target <= {target})")
+                  f"{verdict(interval, target, len(rounds))} (target <= {target})")
 
-def spin_study(policy: str, seconds: float, repeat: int, spins: list[float]) -> None:
-    """Floor and loop per ``spin_s``, interleaved round by round."""
+
+def spin_study(policy: str, seconds: float, repeat: int, spins: list[float],
+               bus: str = ONE_PROCESS_BUSES[0]) -> None:
+    """Floor and loop (over ``bus``) per ``spin_s``, interleaved round by round."""
     fw = make_firmware("pid", "fixed")
-    run_loop(fw, 0.2)
+    run_loop(fw, 0.2, bus)
     rows: dict[float, dict[str, list]] = {s: {"floor": [], "loop": []} for s in spins}
     for _ in range(repeat):
         for spin in spins:
             rows[spin]["floor"].append(measure_host_floor(seconds, spin_s=spin, overrun_policy=policy))
-            rows[spin]["loop"].append(run_loop(fw, seconds, spin_s=spin, overrun_policy=policy))
-    print(f"spin_s study, {policy}, {repeat} x {seconds:g} s interleaved "
+            rows[spin]["loop"].append(run_loop(fw, seconds, bus, spin_s=spin, overrun_policy=policy))
+    print(f"spin_s study, {policy}, one process over {bus}, {repeat} x {seconds:g} s interleaved "
           "(overrun %: pooled; p99: median of the runs)")
     for spin, runs in rows.items():
         fl, lp = runs["floor"], runs["loop"]
@@ -486,8 +492,9 @@ def main(argv: list[str] | None = None) -> int:
         return echo(*a.echo)
     if a.transport is not None and not a.two_process:
         ap.error("--transport: only with --two-process (--transport-study compares every transport)")
-    if a.bus is not None and a.two_process:
-        ap.error("--bus: only for the one-process loop (--transport is the bus of --two-process)")
+    if a.bus is not None and (a.two_process or a.bus_study or a.transport_study or a.host_study):
+        ap.error("--bus: only for the one-process loop and --spin-study (--transport is the bus of "
+                 "--two-process; --bus-study compares every one-process bus)")
     if a.pin and not a.two_process:
         ap.error("--pin: only with --two-process (one process has one node thread)")
     if not (math.isfinite(a.seconds) and a.seconds >= 0.01):
@@ -498,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     if a.spin_study:
         for p in policies:
-            spin_study(p, a.seconds, a.repeat, a.spins)
+            spin_study(p, a.seconds, a.repeat, a.spins, a.bus or ONE_PROCESS_BUSES[0])
     elif a.host_study:
         for p in policies:
             host_study(p, a.seconds, a.repeat)

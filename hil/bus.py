@@ -1,4 +1,4 @@
-"""Opening a python-can bus from ``--interface auto|socketcan|virtual|<any python-can interface>``.
+"""Opening a python-can bus from ``--interface auto|socketcan|inproc|hostcan|<any python-can interface>``.
 
 ``auto`` picks SocketCAN on ``vcan0`` when that interface exists and is up, else the twin's in-process bus
 ``inproc`` (:mod:`hil.inproc`: python-can's ``virtual`` bus without its deep copy per frame). Both in-process
@@ -22,8 +22,9 @@ import errno
 import importlib.metadata
 import logging
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from types import MappingProxyType
 
 import can
 
@@ -33,7 +34,7 @@ from hil.inproc import DEFAULT_CHANNEL as INPROC_CHANNEL
 from hil.inproc import InProcessBus
 from hil.names import did_you_mean
 
-__all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES",
+__all__ = ["BusError", "EXTRA_PACKAGES", "DRIVER_LIBRARIES", "IN_PROCESS_INTERFACES", "ONE_PROCESS_DEFAULT",
            "TWIN_INTERFACES", "UDP_MULTICAST_HOP_LIMIT", "VCAN", "VIRTUAL_CHANNEL", "check_cross_process",
            "install_hint", "link_up", "open_bus", "resolve"]
 
@@ -77,8 +78,11 @@ DRIVER_LIBRARIES: dict[str, str] = {
 }
 
 IN_PROCESS_INTERFACES = frozenset({"inproc", "virtual"})  # buses that only reach buses of the same process
-TWIN_INTERFACES = {"hostcan": HostCanBus, "inproc": InProcessBus}
+TWIN_INTERFACES: Mapping[str, type[can.BusABC]] = MappingProxyType({"hostcan": HostCanBus,
+                                                                    "inproc": InProcessBus})
 """The twin's own python-can buses, opened directly (also before their entry points are installed)."""
+ONE_PROCESS_DEFAULT = "inproc"
+"""What ``auto`` picks without vcan0: the twin's in-process bus."""
 
 _CROSS_PROCESS_ADVICE = (
     "--interface socketcan --channel vcan0 (scripts/setup_vcan.sh brings vcan0 up, on a kernel with vcan) "
@@ -135,7 +139,7 @@ def resolve(interface: str = "auto", channel: str | None = None) -> tuple[str, s
             return "socketcan", VCAN
         if channel is not None and link_up(channel):
             return "socketcan", channel
-        return "inproc", channel or INPROC_CHANNEL
+        return ONE_PROCESS_DEFAULT, channel or INPROC_CHANNEL
     known = can.interfaces.VALID_INTERFACES | set(TWIN_INTERFACES)  # the twin's own, even before their entry
     valid = sorted(known)                                            # points are (an older editable install)
     if interface not in known:
@@ -257,13 +261,13 @@ def _unavailable(iface: str, exc: BaseException, notes: list[str]) -> str:
         other = ("or use --interface hostcan (this host, no package needed) or, on a kernel with vcan, "
                  "--interface socketcan --channel vcan0 (scripts/setup_vcan.sh)")
     else:
-        other = "to simulate without an adapter use --interface virtual (one process) or hostcan " \
+        other = "to simulate without an adapter use --interface inproc (one process) or hostcan " \
                 "(several processes of this host)"
     return f"interface {iface!r} is not available here ({reason}): {todo}; {other}"
 
 
 def _no_socketcan(exc: OSError) -> str:
-    return (f"interface 'socketcan': this kernel has no SocketCAN ({exc}): use --interface virtual for one "
+    return (f"interface 'socketcan': this kernel has no SocketCAN ({exc}): use --interface inproc for one "
             f"process (dsptwin hil) or --interface hostcan for several processes (dsptwin hil-node); "
             f"on a machine whose kernel has vcan, scripts/setup_vcan.sh brings vcan0 up")
 

@@ -42,7 +42,9 @@ import time
 import can
 from can.typechecking import AutoDetectedConfig, CanFilters
 
-__all__ = ["DEFAULT_GROUP", "DEFAULT_PORT", "HostCanBus", "frame_error"]
+from hil.canframe import frame_error
+
+__all__ = ["DEFAULT_GROUP", "DEFAULT_PORT", "HostCanBus"]
 
 DEFAULT_GROUP = "239.74.163.1"
 """Default channel: an administratively scoped IPv4 multicast group (RFC 2365)."""
@@ -52,7 +54,6 @@ DEFAULT_PORT = 43114
 _MAGIC = 0xC1  # first byte of every record: "hostcan, format 1" (anything else is not ours)
 _HEADER = struct.Struct("<BQIBB")  # magic, sender tag, arbitration ID, flags, data length
 _EXTENDED, _REMOTE, _ERROR, _FD, _BRS, _ESI = (1 << i for i in range(6))
-_FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 _RECORD_MAX = _HEADER.size + 64
 _LOOPBACK = "127.0.0.1"
 _IP_MULTICAST_ALL = 49  # linux/in.h; Python has no constant for it
@@ -70,24 +71,6 @@ def _group(channel: object) -> str:
             f"channel = {channel!r}: hostcan needs an IPv4 multicast group, 224.0.0.0 .. 239.255.255.255 "
             f"(e.g. {DEFAULT_GROUP})")
     return str(addr)
-
-
-def frame_error(arbitration_id: int, extended: bool, remote: bool, error: bool, fd: bool, brs: bool,
-                esi: bool, length: int) -> str | None:
-    """Why a frame cannot be a CAN frame (python-can's own ``Message`` checks), or None when it can.
-
-    The one check of both sides: :meth:`HostCanBus.send` refuses such a frame, the receiver drops it.
-    """
-    limit, kind = (1 << 29, "an extended") if extended else (1 << 11, "a standard")
-    if not 0 <= arbitration_id < limit:
-        return f"arbitration_id = {arbitration_id:#x}: must be in 0 .. {limit - 1:#x} for {kind} ID"
-    if length not in _FD_LENGTHS or (not fd and length > 8):
-        return f"data length = {length}: CAN allows 0 .. 8 bytes, CAN FD {sorted(_FD_LENGTHS)}"
-    if remote and (fd or error):
-        return "a remote frame cannot be an FD or an error frame"
-    if not fd and (brs or esi):
-        return "bitrate_switch and error_state_indicator exist only on CAN FD frames"
-    return None
 
 
 class HostCanBus(can.BusABC):

@@ -53,7 +53,6 @@ from plant.robot import (
 PENALTY_COST = 1.0e3
 
 
-
 def record_layout(n: int) -> Layout:
     """The per-tick record the loop kernels write for ``n`` joints: the ISR's debug outputs
     (:func:`firmware.isr.isr_layout`), the true link angles and the encoder counts the ISR read (float64)."""

@@ -183,6 +183,16 @@ class RawCodec:
 
         The bytes of ``message.encode(values, scaling=False, strict=False)`` for every value its signal's bits
         hold; a value that is not an ``int`` is rounded first, as cantools rounds it (``round``: 2.5 -> 2).
+
+        Parameters
+        ----------
+        values : mapping of str to int
+            The raw value of every signal, by name.
+
+        Returns
+        -------
+        bytes
+            The payload, ``length`` bytes.
         """
         x = 0
         for name, shift, mask, _ in self._fields:
@@ -199,6 +209,16 @@ class RawCodec:
     def decode(self, data: bytes | bytearray | memoryview) -> dict[str, int]:
         """Signal name -> raw integer of ``data``: what ``message.decode(data, scaling=False,
         decode_choices=False)`` returns, in the same key order (a new dict per call).
+
+        Parameters
+        ----------
+        data : bytes-like
+            The payload.
+
+        Returns
+        -------
+        dict of str to int
+            Signal name -> raw value.
 
         Raises
         ------
@@ -225,6 +245,11 @@ def compile_raw_codec(message: DbcMessage) -> RawCodec | None:
     ----------
     message : cantools Message
         The DBC message.
+
+    Returns
+    -------
+    RawCodec or None
+        The codec, or None when cantools must encode and decode the message.
     """
     if message.is_container or any(
             s.is_float or s.is_multiplexer or s.multiplexer_ids is not None
@@ -269,9 +294,10 @@ def _cantools_encoder(message: DbcMessage) -> Callable[[Mapping[str, int]], byte
     return functools.partial(message.encode, scaling=False, strict=False)
 
 
-def _cantools_decoder(message: DbcMessage, scaling: bool) -> Callable[[bytes | bytearray], dict[str, int]]:
-    """cantools' decode of ``message`` (the fallback of :class:`Receiver`)."""
-    def decode(data: bytes | bytearray) -> dict[str, int]:
+def _cantools_decoder(message: DbcMessage,
+                      scaling: bool) -> Callable[[bytes | bytearray], dict[str, int | float]]:
+    """cantools' decode of ``message`` (the fallback of :class:`Receiver`; scaled values are floats)."""
+    def decode(data: bytes | bytearray) -> dict[str, int | float]:
         return message.decode(bytes(data), scaling=scaling, decode_choices=False)
 
     return decode
@@ -502,7 +528,7 @@ class Receiver:
         self.resync_after = resync_after
         self._msgs: dict[int, DbcMessage] = {}
         self._checked: dict[int, bool] = {}
-        self._decode: dict[int, Callable[[bytes | bytearray], dict[str, int]]] = {}
+        self._decode: dict[int, Callable[[bytes | bytearray], dict[str, int | float]]] = {}
         self.compiled: dict[str, RawCodec | None] = {}
         self._window: dict[int, float] = {}
         for name in accept:

@@ -51,9 +51,9 @@ def test_every_controller_completes_the_task(controller: str, arith: str, payloa
     assert mrse < 1.0, mrse  # untuned defaults: tracking, not a target figure
 
 
-def test_full_task_over_virtual_can_equals_direct_loop() -> None:
+def test_full_task_over_the_default_in_process_bus_equals_direct_loop() -> None:
     fw = make_firmware("pid", "fixed")
     direct = simulate(fw)
-    res = run_can(fw, seconds=28.0, interface="virtual", channel="acceptance-full")
+    res = run_can(fw, seconds=28.0, interface="inproc", channel="acceptance-full")
     for field in ("q_des", "q_true", "q_meas", "volts", "fault"):
         assert np.array_equal(getattr(direct, field), getattr(res.trace, field)), field

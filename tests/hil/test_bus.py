@@ -20,10 +20,10 @@ from hil.inproc import InProcessBus
 
 ROOT = Path(__file__).resolve().parents[2]
 NO_SOCKETCAN = ("interface 'socketcan': this kernel has no SocketCAN ([Errno 97] Address family not "
-                "supported by protocol): use --interface virtual for one process (dsptwin hil) or "
+                "supported by protocol): use --interface inproc for one process (dsptwin hil) or "
                 "--interface hostcan for several processes (dsptwin hil-node); on a machine whose "
                 "kernel has vcan, scripts/setup_vcan.sh brings vcan0 up")
-SIMULATE = ("to simulate without an adapter use --interface virtual (one process) or hostcan "
+SIMULATE = ("to simulate without an adapter use --interface inproc (one process) or hostcan "
             "(several processes of this host)")
 
 

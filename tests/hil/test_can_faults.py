@@ -15,7 +15,7 @@ _chan = itertools.count()
 
 def _pair():
     ch = f"faults-{next(_chan)}"
-    return can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    return can.Bus(interface="inproc", channel=ch), can.Bus(interface="inproc", channel=ch)
 
 
 def _drain(bus: can.BusABC) -> list[can.Message]:

@@ -1,4 +1,5 @@
-"""The HIL loop over python-can's virtual bus: bit-exact with the direct loop, watchdog, faults, logs."""
+"""The HIL loop over the in-process buses (the twin's inproc, python-can's virtual): bit-exact with the direct
+loop, watchdog, faults, logs."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from firmware.isr import FAULT_WATCHDOG, WATCHDOG_TICKS
 from firmware.registry import make_firmware
 from hardware.driver import DRIVE_BRAKE
 from hil import logs
+from hil.bus import IN_PROCESS_INTERFACES
 from hil.canrun import run_can
 from hil.faults import FaultConfig, Window
 from hil.loop import simulate
@@ -37,9 +39,10 @@ def _same(a, b) -> None:
         assert x.shape == y.shape and np.array_equal(x, y), f
 
 
+@pytest.mark.parametrize("bus", sorted(IN_PROCESS_INTERFACES))
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
-def test_virtual_bus_equals_direct_loop_bit_for_bit(fw, direct, mode: str) -> None:
-    res = run_can(fw, seconds=SECONDS, mode=mode, interface="virtual", channel=f"bitexact-{mode}",
+def test_an_in_process_bus_equals_direct_loop_bit_for_bit(fw, direct, mode: str, bus: str) -> None:
+    res = run_can(fw, seconds=SECONDS, mode=mode, interface=bus, channel=f"bitexact-{mode}",
                   overrun_budget=10**6)
     _same(direct, res.trace)
     s = res.summary
@@ -53,7 +56,7 @@ def test_virtual_bus_equals_direct_loop_bit_for_bit(fw, direct, mode: str) -> No
 
 def test_watchdog_trips_latches_zero_volts_until_clear(fw) -> None:
     cut0, cut1, clear_t = 0.5, 1.0, 1.3
-    res = run_can(fw, seconds=1.6, interface="virtual", channel="watchdog",
+    res = run_can(fw, seconds=1.6, interface="inproc", channel="watchdog",
                   windows={"plant": [Window(cut0, cut1, frozenset({ENCODER_ID}))]}, clear_fault_at=[clear_t])
     ev = res.summary["watchdog"]["firmware_events"]
     k0, k_clear = round(cut0 * 1e3), round(clear_t * 1e3)
@@ -79,7 +82,7 @@ def test_watchdog_trips_latches_zero_volts_until_clear(fw) -> None:
 
 def test_random_drop_finishes_with_exact_counts_and_bounded_error(fw, direct) -> None:
     cfg = FaultConfig(drop=0.05)
-    res = run_can(fw, seconds=SECONDS, interface="virtual", channel="drop5",
+    res = run_can(fw, seconds=SECONDS, interface="inproc", channel="drop5",
                   faults={"plant": cfg, "firmware": cfg}, seed=3)
     s = res.summary
     n = round(SECONDS * 1e3)
@@ -99,7 +102,7 @@ def test_random_drop_finishes_with_exact_counts_and_bounded_error(fw, direct) ->
 def test_corrupt_and_duplicate_frames_counted_exactly_and_ignored(fw, direct) -> None:
     faults = {"plant": FaultConfig(corrupt=0.05, corrupt_bits=1),  # CRC-8 catches every 1-bit error
               "firmware": FaultConfig(duplicate=0.05)}
-    res = run_can(fw, seconds=SECONDS, interface="virtual", channel="corrupt", faults=faults, seed=11)
+    res = run_can(fw, seconds=SECONDS, interface="inproc", channel="corrupt", faults=faults, seed=11)
     s = res.summary
     n = round(SECONDS * 1e3)
     corrupted = s["frames"]["faults"]["plant"]["corrupted"]["0x100"]
@@ -111,7 +114,7 @@ def test_corrupt_and_duplicate_frames_counted_exactly_and_ignored(fw, direct) ->
     assert pwm["repeated"] == duplicated and pwm["ok"] == n
     assert s["watchdog"]["encoder_periods_missed"] == corrupted
     # duplicates are never acted on: with only duplicated commands the run is the direct one
-    res_dup = run_can(fw, seconds=SECONDS, interface="virtual", channel="dup", faults={"firmware": faults[
+    res_dup = run_can(fw, seconds=SECONDS, interface="inproc", channel="dup", faults={"firmware": faults[
         "firmware"]}, seed=11)
     _same(direct, res_dup.trace)
 
@@ -119,7 +122,7 @@ def test_corrupt_and_duplicate_frames_counted_exactly_and_ignored(fw, direct) ->
 @pytest.mark.parametrize("suffix", logs.SUFFIXES)
 def test_written_log_decodes_to_the_same_trajectory(fw, tmp_path: Path, suffix: str) -> None:
     path = tmp_path / f"run{suffix}"
-    res = run_can(fw, seconds=0.5, interface="virtual", channel=f"log{suffix}", log=path)
+    res = run_can(fw, seconds=0.5, interface="inproc", channel=f"log{suffix}", log=path)
     tr = logs.trajectory(path)
     assert np.array_equal(tr["counts"], res.counts)
     assert np.allclose(tr["t_enc"], np.arange(500) * 1e-3, atol=1e-6)
@@ -153,12 +156,12 @@ def test_frame_log_never_replaces_a_file_and_marks_an_unfinished_run(fw, tmp_pat
     from hil.logs import FrameLog
 
     path = tmp_path / "sub" / "run.asc"
-    res = run_can(fw, seconds=0.05, interface="virtual", channel="log-new", log=path)
+    res = run_can(fw, seconds=0.05, interface="inproc", channel="log-new", log=path)
     assert path.is_file() and res.summary["stop_reason"] == "completed"
     assert sorted(p.name for p in path.parent.iterdir()) == ["run.asc"]  # no temporary file left
     before = path.read_bytes()
     with pytest.raises(ValueError, match="run.asc: exists; choose another file name"):
-        run_can(fw, seconds=0.05, interface="virtual", channel="log-again", log=path)
+        run_can(fw, seconds=0.05, interface="inproc", channel="log-again", log=path)
     assert path.read_bytes() == before
     log = FrameLog(tmp_path / "broken.blf")  # a run that fails half-way keeps its frames, labelled partial
     assert log.close(complete=False) == tmp_path / "broken.partial.blf" and log.close(False) is None

@@ -120,6 +120,16 @@ def test_compiled_codec_is_cantools_on_random_layouts_of_either_byte_order(data:
                               data.draw(st.binary(min_size=m.length, max_size=m.length)))
 
 
+@given(st.data())
+def test_a_value_that_is_not_an_int_is_rounded_as_cantools_rounds_it(data: st.DataObject) -> None:
+    """Halves included (Python's round: to even), on an unsigned and a signed signal."""
+    m = DATABASES[2].get_message_by_name("ENCODER")
+    values = {s.name: data.draw(st.integers(*_bit_range(s)).map(lambda v: v - 0.5 if v > 0 else v + 0.5)
+                                | st.floats(*_bit_range(s)).filter(lambda x: abs(x) < 2**20))
+              for s in m.signals}
+    assert compile_raw_codec(m).encode(values) == m.encode(values, scaling=False, strict=False)
+
+
 def test_decode_refuses_another_length() -> None:
     codec = compile_raw_codec(DATABASES[2].get_message_by_name("ENCODER"))
     with pytest.raises(ValueError, match="ENCODER: 7 bytes, expected 8"):

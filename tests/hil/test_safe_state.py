@@ -28,7 +28,7 @@ CUT_AT = 1.0  # s: every frame of one kind is cut from here to the end
 
 def _cut_run(fw, safe_state: str, frame_id: int, sender: str, payload_kg: float = 0.0, seconds: float = 2.5):
     return run_can(fw.with_safe_state(safe_state), None, PlantParams.default(payload_kg=payload_kg), seconds,
-                   interface="virtual", channel=f"safe-{next(_chan)}",
+                   interface="inproc", channel=f"safe-{next(_chan)}",
                    windows={sender: [Window(CUT_AT, 1e9, frozenset({frame_id}))]})
 
 
@@ -57,7 +57,7 @@ def test_braking_safe_state_holds_the_arm_after_a_watchdog_latch(fw, payload_kg:
 
 
 def test_no_latch_no_after_latch_travel(fw) -> None:
-    res = run_can(fw, seconds=0.3, interface="virtual", channel=f"safe-{next(_chan)}")
+    res = run_can(fw, seconds=0.3, interface="inproc", channel=f"safe-{next(_chan)}")
     assert "after_latch_travel_deg" not in res.summary and res.trace.after_latch_travel() is None
 
 
@@ -79,7 +79,7 @@ def test_plant_driver_brakes_on_its_own_command_timeout(fw) -> None:
 
 def test_pwm_frame_with_an_unknown_driver_state_is_refused() -> None:
     ch = f"safe-{next(_chan)}"
-    node_bus, peer = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    node_bus, peer = can.Bus(interface="inproc", channel=ch), can.Bus(interface="inproc", channel=ch)
     try:
         pln = PlantNode(node_bus, PlantParams.default(), tbprd=3750)
         codec = FrameCodec(load_database().get_message_by_name("PWM"))
@@ -94,13 +94,13 @@ def test_pwm_frame_with_an_unknown_driver_state_is_refused() -> None:
 @pytest.mark.parametrize(("dying", "survivor"), [("plant", "firmware"), ("firmware", "plant")])
 def test_a_silent_peer_is_detected_within_the_peer_timeout(fw, dying: str, survivor: str,
                                                            in_two_threads) -> None:
-    """Two nodes on one virtual bus in two threads; one ends after 0.3 s of a 3 s run (as a process that
+    """Two nodes on one in-process bus in two threads; one ends after 0.3 s of a 3 s run (as a process that
     died). The survivor stops within the peer timeout (plus a period's work), names the silent node, and
     leaves the drive in the safe state."""
     ch, peer_timeout = f"safe-{next(_chan)}", 0.4
 
     def run(role: str) -> tuple:
-        res = run_node(role, fw, seconds=3.0 if role == survivor else 0.3, interface="virtual", channel=ch,
+        res = run_node(role, fw, seconds=3.0 if role == survivor else 0.3, interface="inproc", channel=ch,
                        peer_timeout_s=peer_timeout)
         return res, time.perf_counter()
 
@@ -122,7 +122,7 @@ def test_a_silent_peer_is_detected_within_the_peer_timeout(fw, dying: str, survi
 def test_hil_scenario_reports_after_latch_travel(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     sc = tmp_path / "loss.toml"
     sc.write_text('[[event]]\nat_s = 0.5\nkind = "encoder_loss"\n')
-    assert main(["hil", "--seconds", "1.6", "--interface", "virtual", "--scenario", str(sc), "--json"]) == 0
+    assert main(["hil", "--seconds", "1.6", "--interface", "inproc", "--scenario", str(sc), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["watchdog"]["firmware_events"][0]["event"] == "latched"
     assert len(s["after_latch_travel_deg"]) == 2 and s["after_latch_travel_deg"][0] < 30.0
@@ -147,7 +147,7 @@ def test_hil_fault_options_are_range_checked(capsys: pytest.CaptureFixture[str],
 
 
 def test_hil_node_refuses_an_in_process_bus(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["hil-node", "plant", "--interface", "virtual", "--seconds", "0.1"]) == 2
+    assert main(["hil-node", "plant", "--interface", "inproc", "--seconds", "0.1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "only connects buses of one process" in err
 
@@ -164,7 +164,7 @@ def test_a_run_that_stops_early_exits_3_with_one_line(capsys, monkeypatch) -> No
         return res
 
     monkeypatch.setattr(hil.canrun, "run_can", overloaded)
-    assert main(["hil", "--seconds", "0.05", "--interface", "virtual"]) == 3
+    assert main(["hil", "--seconds", "0.05", "--interface", "inproc"]) == 3
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "real-time overload: 5 overruns exceeded the budget of 4" in err
 
@@ -176,7 +176,7 @@ def test_ctrl_c_in_a_can_run_reports_the_run_so_far(fw, tmp_path) -> None:
         return 0
 
     log = tmp_path / "run.asc"
-    res = run_can(fw, seconds=2.0, interface="virtual", channel=f"safe-{next(_chan)}", junk=ctrl_c_at_100_ms,
+    res = run_can(fw, seconds=2.0, interface="inproc", channel=f"safe-{next(_chan)}", junk=ctrl_c_at_100_ms,
                   log=log)
     assert res.summary["stop_reason"] == "interrupted" and res.summary["ticks"] == 100
     assert len(res.trace.t) == 100 and not log.exists() and (tmp_path / "run.partial.asc").is_file()
@@ -190,5 +190,5 @@ def test_ctrl_c_in_hil_exits_130_with_one_line(capsys, monkeypatch) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(hil.canrun, "run_can", interrupted)
-    assert main(["hil", "--seconds", "0.05", "--interface", "virtual"]) == 130
+    assert main(["hil", "--seconds", "0.05", "--interface", "inproc"]) == 130
     assert capsys.readouterr().err == "dsptwin hil: interrupted\n"

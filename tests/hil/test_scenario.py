@@ -344,7 +344,7 @@ def test_encoder_loss_scenario_latches_the_watchdog(tmp_path: Path) -> None:
     from hil.canrun import run_can
 
     sc = load_scenario(_write(tmp_path, '[[event]]\nat_s = 0.1\nkind = "encoder_loss"\n'))
-    res = run_can(make_firmware("pid", "fixed"), seconds=0.5, interface="virtual",
+    res = run_can(make_firmware("pid", "fixed"), seconds=0.5, interface="inproc",
                   channel=f"scenario-{next(_chan)}-{id(tmp_path)}", windows=sc.windows(0.5),
                   clear_fault_at=sc.clear_times())
     wd = res.summary["watchdog"]
