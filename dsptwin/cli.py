@@ -540,6 +540,10 @@ def _print_can_summary(s: dict[str, Any]) -> None:
               f"p99 {pacing['lateness_p99_us']:.0f} us, max {pacing['lateness_max_us']:.0f} us, "
               f"overruns {pacing['overruns']} ({100 * pacing['overrun_fraction']:.2f} %), "
               f"{pacing['overrun_policy']} policy, {pacing['rt_scheduler']} scheduler")
+        print(f"  {'tick work':<20} p50 {pacing['work_p50_us']:.0f} us, p99 {pacing['work_p99_us']:.0f} us"
+              + (f"; the plant's preparation in the slack: p50 {pacing['prepare_p50_us']:.0f} us, p99 "
+                 f"{pacing['prepare_p99_us']:.0f} us, {pacing['prepare_late']} past the next deadline"
+                 if "prepare_late" in pacing else ""))
     floor = pacing.get("host_floor")
     if floor is not None:
         def times(r: float | None) -> str:

@@ -226,6 +226,13 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
             overrun_policy: str = DEFAULT_OVERRUN_POLICY, host_floor_s: float = HOST_FLOOR_S) -> CanRun:
     """Run firmware node and plant node in one process over one bus configuration.
 
+    A tick ``k`` is what the chip does at its instant: the plant's sample goes out (the counts of period
+    ``k``), the firmware's ISR runs on it and its PWM frames go out; an ISR that ends past the tick's slot is
+    an overrun, as on the chip. The plant's step through the period (and the observer's frames) are its
+    preparation of the next sample, in the slack before the next instant, as a HIL plant simulator computes
+    ahead (:mod:`hil.pacing`: a late preparation delays the next tick and is counted). The order of the frames
+    is the same either way.
+
     Parameters
     ----------
     fw : Firmware
@@ -339,10 +346,12 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 if junk is not None and (n_junk := junk(t)) > 0:
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
                 fwn.step(k, timeout)
-                pln.step(k, timeout)
+                in_time = pacer.done(k)  # the tick: the sample out, the firmware's ISR and its answer
+                pln.step(k, timeout)  # the plant's preparation of the next sample, in the slack
                 host.drain(t)
+                pacer.prepared(k)
                 ticks = k + 1
-                if not pacer.done(k):
+                if not in_time:
                     stopped = "overload"
                     break
         except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
@@ -396,11 +405,14 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     """Run one node (``"firmware"`` or ``"plant"``) in this process; the other runs elsewhere on the bus.
 
     The plant paces the loop (lockstep: it waits for each period's PWM frames; realtime: its own 1 kHz clock)
-    after the firmware's first STATUS frame; the firmware answers each period's ENCODER frames. A plant tick
-    ``k`` first takes the PWM frames of period ``k - 1`` and steps the plant through that period, then sends
-    the counts of period ``k``: the answer to a tick's counts is awaited by the next tick, so in real time
-    the round trip to the other process falls in the pacer's sleep instead of in the tick (the simulated
-    loop is the same; the last period is finished after the last tick). Parameters as
+    after the firmware's first STATUS frame; the firmware answers each period's ENCODER frames. As a HIL plant
+    simulator, a plant tick ``k`` publishes the sample of its instant (the counts of period ``k``, from the
+    step before), and the rest of period ``k`` is its preparation, in the slack before the next instant: the
+    firmware's answer (the PWM frames of period ``k``; in real time awaited until the pacer starts to spin
+    for the next deadline, :meth:`hil.pacing.Realtime.slack`) and the plant's step through the period. The
+    round trip to the other process and the step thus fall between two instants instead of in a tick; a
+    preparation that ends after the next deadline delays that tick (its lateness) and is counted
+    (``pacing.prepare_late``). The simulated loop is the same as in one process. Parameters as
     :func:`run_can` (both roles take the plant: the plant node runs it, the firmware node configures its
     encoder plausibility check from it); ``log`` writes the frames this node sends and receives;
     ``startup_timeout_s`` bounds the wait for the peer.
@@ -456,25 +468,22 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
                                    f"within {startup_timeout_s} s")
 
-            # A tick first finishes the previous period (its PWM frames, the plant's step over it), then
-            # sends this period's counts, so the firmware's answer is awaited across the period boundary
-            # (in real time: in the pacer's sleep) instead of inside the tick. The simulated loop is the
-            # same: period k's PWM still drives the step from k to k + 1.
-            def step_through(k: int, wait: float) -> None:
-                now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
-                node.step(k, wait)
-                now[0] = (k + 1) * dt
+            # As a HIL plant simulator: a tick publishes the sample of its instant (the counts, prepared by
+            # the step before it), then, in the slack, the firmware's answer to it is taken and the plant
+            # steps through the period, so the next sample is ready at the next instant. In real time the
+            # answer may take until the pacer starts to spin for that instant (Realtime.slack); a late
+            # preparation delays the next tick (its lateness) and is counted (pacing.prepare_late).
+            plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
 
             def period(k: int) -> bool:
-                heard = True  # nothing to hear before the first counts; the peer just answered at start-up
-                if k > 0:
-                    step_through(k - 1, timeout)
-                    heard = node.heard
                 node.send_counts(k)
-                return heard
+                return False  # the answer comes in the slack
 
-            def finish(k: int) -> None:
-                step_through(k - 1, dt + timeout)  # the last answer; in real time it has a period to come
+            def prepare(k: int) -> bool:
+                now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
+                node.step(k, min(plant_wait, pacer.slack(k)))
+                now[0] = (k + 1) * dt
+                return node.heard
         else:
             node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
             if not node.await_peer(startup_timeout_s):
@@ -487,16 +496,20 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 node.step(k, fw_timeout, sync=sync)
                 return node.heard
 
-            def finish(k: int) -> None:
-                """Nothing left: the firmware answered every period in its tick."""
+            def prepare(k: int) -> bool:
+                """Nothing to prepare: the firmware answers each period in its tick."""
+                return False
         pacer.start()
         heard = time.perf_counter()
         try:
             for k in range(n):
                 now[0] = k * dt
                 pacer.wait(k)
-                if period(k):
+                heard_in_tick = period(k)
+                in_time = pacer.done(k)
+                if prepare(k) or heard_in_tick:
                     heard = time.perf_counter()
+                pacer.prepared(k)
                 ticks = k + 1
                 silence = time.perf_counter() - heard
                 if silence > peer_timeout_s:
@@ -505,11 +518,9 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                             "peer_timeout_s": peer_timeout_s}
                     ticks = node.enter_safe_state(k + 1)
                     break
-                if not pacer.done(k):
+                if not in_time:
                     stopped = "overload"
                     break
-            if stopped != "peer_lost":
-                finish(ticks)
         except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
             stopped = "interrupted"
             ticks = node.enter_safe_state(ticks)

@@ -18,6 +18,11 @@ pacer with no work):
 - overrun: tick ``k`` overruns when ``e_k > d_k + period``, i.e. it did not finish inside its own period
   slot (under ``catch-up`` the slot ends at the next tick's deadline). With no work, an overrun is a tick
   that started more than one period late.
+- preparation (a node that publishes at the deadline and prepares the next publication in the slack, as a
+  HIL plant simulator does: :meth:`Realtime.slack`, :meth:`Realtime.prepared`): its time, from ``e_k`` to
+  the end of the preparation, and whether it ended after the next tick's deadline ``d_k + period`` (then
+  that tick starts late: a late preparation shows in the next tick's lateness, and beyond a period in its
+  overruns, like any stall).
 
 Overrun policies (:data:`OVERRUN_POLICIES`), i.e. what happens to the schedule after a stall:
 
@@ -92,6 +97,13 @@ class Lockstep:
         """Tick ``k`` finished; always continue."""
         return True
 
+    def slack(self, k: int) -> float:
+        """Seconds a preparation after tick ``k`` may take: unbounded (no wall clock)."""
+        return math.inf
+
+    def prepared(self, k: int) -> None:
+        """The preparation after tick ``k`` ended (nothing to record)."""
+
     def stop(self) -> None:
         """End of the run."""
         self.elapsed = time.perf_counter() - self.t0
@@ -139,6 +151,10 @@ class Realtime(Lockstep):
         Lateness of each tick (s), ``n_ticks`` entries (the first ``ticks`` are valid).
     work : ndarray
         Work time of each tick, from its start to :meth:`done` (s).
+    prepare : ndarray
+        Time of each tick's preparation, from :meth:`done` to :meth:`prepared` (s; 0 without one).
+    prepare_late : int
+        Preparations that ended after the next tick's deadline.
     overruns : int
         Ticks that did not finish inside their period slot.
     skipped_periods : int
@@ -171,6 +187,9 @@ class Realtime(Lockstep):
         self.rt_scheduler = "default"
         self.lateness = np.zeros(n_ticks, np.float64)
         self.work = np.zeros(n_ticks, np.float64)
+        self.prepare = np.zeros(n_ticks, np.float64)
+        self.prepare_late = self._prepared = 0
+        self._end = 0.0
         self.overruns = 0
         self.skipped_periods = 0
         self.ticks = 0
@@ -182,7 +201,8 @@ class Realtime(Lockstep):
         """Start the clock one period from now; the garbage collector is paused to avoid its pauses."""
         self.lateness.fill(0.0)  # touch the records' pages now, not on the first write of each page
         self.work.fill(0.0)
-        self.overruns = self.skipped_periods = self.ticks = 0
+        self.prepare.fill(0.0)
+        self.overruns = self.skipped_periods = self.ticks = self.prepare_late = self._prepared = 0
         self.stopped_by_overload = False
         self._gc = gc.isenabled()
         gc.disable()
@@ -221,6 +241,7 @@ class Realtime(Lockstep):
         """
         now = time.perf_counter()
         self.ticks = k + 1
+        self._end = now
         self.work[k] = now - self._start
         if now > self._slot_end:
             self.overruns += 1
@@ -228,6 +249,20 @@ class Realtime(Lockstep):
                 self.stopped_by_overload = True
                 return False
         return True
+
+    def slack(self, k: int) -> float:
+        """Seconds from now until the pacer starts to busy-wait for the deadline of tick ``k + 1`` (0 when
+        that is past): how long a preparation after tick ``k`` may wait for input and still end in time."""
+        return max(0.0, self._slot_end - self.spin - time.perf_counter())
+
+    def prepared(self, k: int) -> None:
+        """The preparation after tick ``k`` ended: record its time, count it late if it ended after the
+        next tick's deadline."""
+        now = time.perf_counter()
+        self.prepare[k] = now - self._end
+        self._prepared += 1
+        if now > self._slot_end:
+            self.prepare_late += 1
 
     def stop(self) -> None:
         """End of the run: restore the scheduler and the garbage collector."""
@@ -241,7 +276,9 @@ class Realtime(Lockstep):
     def summary(self, ticks: int) -> dict:
         """Lateness and work p50/p99/max (microseconds), overruns, policy and skipped periods.
 
-        Also whether the overload handler stopped the run and which scheduler ran it.
+        Also whether the overload handler stopped the run and which scheduler ran it, and, for a node that
+        prepared in the slack, ``prepare_p50_us``, ``prepare_p99_us``, ``prepare_max_us`` and
+        ``prepare_late`` (preparations that ended after the next deadline).
         """
         lat = self.lateness[: self.ticks]
         work = self.work[: self.ticks]
@@ -261,6 +298,11 @@ class Realtime(Lockstep):
             "work_p99_us": _percentile_us(work, 99),
             "work_max_us": float(work.max()) * 1e6 if work.size else 0.0,
         })
+        if self._prepared:
+            prep = self.prepare[: self.ticks]
+            out.update({"prepare_p50_us": _percentile_us(prep, 50),
+                        "prepare_p99_us": _percentile_us(prep, 99),
+                        "prepare_max_us": float(prep.max()) * 1e6, "prepare_late": self.prepare_late})
         return out
 
 

@@ -111,11 +111,12 @@ def test_three_joints_in_two_nodes_of_their_own_equal_the_direct_loop(fw, dh3, d
 
 
 def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer(in_two_threads) -> None:
-    """Each real-time plant tick takes the previous period's answer, which had the pacer's sleep to come.
+    """A real-time plant tick publishes its sample; the answer is awaited in the slack after it (until the
+    pacer spins for the next instant), not in the tick, and not given up at once.
 
-    Over python-can's virtual bus a real-time plant does not wait at all (receive timeout 0). Were the tick
-    to send its counts and then look for their answer at once, the firmware (another thread here, another
-    process in use) could not have answered yet, and the plant would hold its command every period.
+    Over python-can's virtual bus a one-process plant does not wait at all (receive timeout 0). Were the
+    node's plant to look for the answer to its counts with that timeout, the firmware (another thread here,
+    another process in use) could not have answered yet, and the plant would hold its command every period.
     """
     fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.3
     out = in_two_threads(lambda role: run_node(role, fw2, seconds=seconds, mode="realtime",
@@ -124,13 +125,14 @@ def test_a_real_time_plant_tick_does_not_wait_for_its_own_answer(in_two_threads)
     n = round(seconds * 1e3)
     plant = out["plant"].summary
     assert plant["stop_reason"] == "completed" and plant["ticks"] == n
-    assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.5 * n  # 0 of n when the tick waited
+    assert plant["frames"]["received"]["plant"]["PWM"]["ok"] >= 0.5 * n  # 0 of n with no wait
+    assert {"prepare_p50_us", "prepare_late"} <= set(plant["pacing"])  # the step and the wait, in the slack
 
 
 def test_node_logs_stamp_each_frame_with_its_period_and_keep_the_fault_counts(tmp_path: Path,
                                                                             in_two_threads) -> None:
     """Both nodes log their frames: a PWM frame carries the same time (its period's) in the firmware's log,
-    which sent it, and in the plant's, which took it at the start of the next tick; a logging node still
+    which sent it, and in the plant's, which took it in the slack after its tick; a logging node still
     reports and flushes its bus faults."""
     fw2, ch, seconds = make_firmware("pid", "fixed"), _channel(), 0.1
     faults = FaultConfig(drop=0.05)

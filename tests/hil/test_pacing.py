@@ -84,6 +84,42 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
     assert s["lateness_max_us"] == pytest.approx(4500, abs=0.1)
 
 
+@pytest.mark.parametrize("policy", OVERRUN_POLICIES)
+def test_a_preparation_that_ends_after_the_next_deadline_is_counted_and_delays_that_tick(
+        clock: FakeClock, policy: str) -> None:
+    """Ticks publish in 0.1 ms; the preparation after tick 5 takes 1.4 ms instead of 0.3 ms: it is counted
+    late, tick 6 starts 0.5 ms late (its lateness, not an overrun of tick 5) and still prepares in time, and
+    the slack a preparation may take ends spin_s before the next deadline."""
+    p = Realtime(12, 1e-3, overrun_budget=12, spin_s=2e-4, overrun_policy=policy)
+    slacks = []
+    p.start()
+    try:
+        for k in range(12):
+            p.wait(k)
+            clock.stall(1e-4)
+            assert p.done(k)
+            slacks.append(p.slack(k))
+            clock.stall(1.4e-3 if k == 5 else 3e-4)
+            p.prepared(k)
+    finally:
+        p.stop()
+    assert slacks[0] == pytest.approx(1e-3 - 1e-4 - 2e-4, abs=1e-6)  # until the spin for tick 1
+    assert p.prepare[5] == pytest.approx(1.4e-3, abs=1e-6) and p.prepare[4] == pytest.approx(3e-4, abs=1e-6)
+    assert p.lateness[6] == pytest.approx(0.5e-3, abs=1e-6) and p.overruns == 0
+    s = p.summary(12)
+    assert s["prepare_late"] == p.prepare_late == 1
+    assert s["prepare_max_us"] == pytest.approx(1400, abs=0.1)
+    assert s["prepare_p50_us"] == pytest.approx(300, abs=1)
+
+
+def test_a_pacer_without_preparations_reports_none_and_lockstep_never_limits_one() -> None:
+    p = Realtime(3, 1e-3, overrun_budget=3)
+    _run(p, 3, -1, 0.0)
+    assert not any(key.startswith("prepare") for key in p.summary(3))
+    lock = pacing.Lockstep()
+    assert lock.slack(0) == math.inf and lock.prepared(0) is None
+
+
 @pytest.mark.parametrize(("policy", "overruns", "skipped"), [("catch-up", 3, 0), ("skip", 1, 3)])
 def test_host_floor_counts_a_host_stall_like_the_loop(policy: str, overruns: int, skipped: int,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
