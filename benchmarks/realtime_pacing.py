@@ -189,7 +189,8 @@ def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None
             err = text[role, "err"].strip()[-400:]
             raise SystemExit(f"two-process run: the {role} node exited {code}: {err}")
     summary = json.loads(text["plant", "out"].strip().splitlines()[-1])
-    return {**summary["pacing"], "ticks": summary["ticks"]}
+    pwm = summary["frames"]["received"]["plant"]["PWM"]
+    return {**summary["pacing"], "ticks": summary["ticks"], "answers_late": pwm["late"]}
 
 
 def _child_env() -> dict[str, str]:
@@ -305,6 +306,11 @@ def line(name: str, s: dict) -> str:
             f"max {s['lateness_max_us']:6.0f} us  skipped {s['skipped_periods']:5d}")
     if "work_p50_us" in s:
         text += f"  work p50 {s['work_p50_us']:4.0f} p99 {s['work_p99_us']:5.0f} us"
+    if "prepare_late" in s:
+        text += (f"  prepare p50 {s['prepare_p50_us']:4.0f} p99 {s['prepare_p99_us']:5.0f} us, "
+                 f"{s['prepare_late']} late")
+    if "answers_late" in s:
+        text += f", {s['answers_late']} answers late (held)"
     return text
 
 
@@ -382,6 +388,11 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
                   f"({100 * overruns / ticks:5.3f} %), p99 lateness "
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
+        if "prepare_late" in lp[0]:
+            late = sum(s["prepare_late"] for s in lp)
+            held = sum(s.get("answers_late", 0) for s in lp)
+            print(f"  {policy:<9} preparations past the next deadline {late}; firmware answers too late for "
+                  f"their period (the plant held its command) {held}")
         rounds = [(fl[2 * i: 2 * i + 2], loop) for i, loop in enumerate(lp)]
         targets = (TARGET_OVERRUN_RATIO, TARGET_P99_RATIO)
         for name, value, interval, target in zip(("overrun", "p99"), pooled_ratios(rounds),
