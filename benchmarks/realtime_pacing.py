@@ -16,6 +16,11 @@ counts), and a verdict: the goal is met when the interval lies below the target,
 and not settled otherwise, or with fewer than :data:`MIN_ROUNDS` repetitions (a bootstrap of a few rounds
 spans little more than their range: a 10 s run has 5-15 overruns, and the floor moves within minutes).
 Overrun and lateness are defined in :mod:`hil.pacing`; the floor and the loop are measured the same way.
+Beside the goal's two ratios, the missed periods of the loop (a tick that overran or a preparation that
+ended after the next deadline: :mod:`hil.pacing`) against the floor's overruns, with the same 1.5 target:
+the stricter reading, in which all of each period's work must fit in the period. The plant prepares in the
+slack since issue 9's last round; the overrun ratios measured before it (README) counted the plant's step
+inside the tick, which is what the missed-period ratio counts now.
 
 ``--spin-study`` instead compares busy-wait lengths (``spin_s``), floor and loop interleaved (one short run
 of each per value and round, so that every value sees the same host load); ``--host-study`` compares host
@@ -189,8 +194,7 @@ def run_two_process(seconds: float, overrun_policy: str, rt_priority: int | None
             err = text[role, "err"].strip()[-400:]
             raise SystemExit(f"two-process run: the {role} node exited {code}: {err}")
     summary = json.loads(text["plant", "out"].strip().splitlines()[-1])
-    pwm = summary["frames"]["received"]["plant"]["PWM"]
-    return {**summary["pacing"], "ticks": summary["ticks"], "answers_late": pwm["late"]}
+    return {**summary["pacing"], "ticks": summary["ticks"], "held": summary["watchdog"]["pwm_periods_missed"]}
 
 
 def _child_env() -> dict[str, str]:
@@ -309,20 +313,28 @@ def line(name: str, s: dict) -> str:
     if "prepare_late" in s:
         text += (f"  prepare p50 {s['prepare_p50_us']:4.0f} p99 {s['prepare_p99_us']:5.0f} us, "
                  f"{s['prepare_late']} late")
-    if "answers_late" in s:
-        text += f", {s['answers_late']} answers late (held)"
+    if "held" in s:
+        text += f", {s['held']} periods held"
     return text
 
 
-def pooled_ratios(rounds: list[tuple[list[dict], dict]]) -> tuple[float, float]:
-    """Loop / floor of the pooled overrun fraction (all ticks) and of the median p99 lateness, over
-    ``rounds`` of (the round's floors, its loop run)."""
+RATIOS = ("overrun", "p99", "missed")
+"""What :func:`pooled_ratios` compares, loop / floor: overruns (the goal's), p99 lateness (the goal's), missed
+periods (overruns and late preparations: a real-time target's overrun, :mod:`hil.pacing`)."""
+
+
+def pooled_ratios(rounds: list[tuple[list[dict], dict]]) -> tuple[float, float, float]:
+    """Loop / floor of the pooled overrun fraction (all ticks), of the median p99 lateness and of the pooled
+    missed-period fraction (the floor's missed periods are its overruns), over ``rounds`` of (the round's
+    floors, its loop run)."""
     floors = [f for fl, _ in rounds for f in fl]
     loops = [lp for _, lp in rounds]
     f_frac = sum(s["overruns"] for s in floors) / sum(s["ticks"] for s in floors)
     l_frac = sum(s["overruns"] for s in loops) / sum(s["ticks"] for s in loops)
+    l_missed = sum(s["missed_periods"] for s in loops) / sum(s["ticks"] for s in loops)
     return (ratio(l_frac, f_frac), ratio(statistics.median(s["lateness_p99_us"] for s in loops),
-                                         statistics.median(s["lateness_p99_us"] for s in floors)))
+                                         statistics.median(s["lateness_p99_us"] for s in floors)),
+            ratio(l_missed, f_frac))
 
 
 def bootstrap_ci(rounds: list[tuple[list[dict], dict]], n_resamples: int = 4000, seed: int = 0,
@@ -334,7 +346,9 @@ def bootstrap_ci(rounds: list[tuple[list[dict], dict]], n_resamples: int = 4000,
     draws = np.array([pooled_ratios([rounds[i] for i in rng.integers(0, len(rounds), len(rounds))])
                       for _ in range(n_resamples)])
     tail = 100 * (1 - level) / 2
-    return [(float(np.percentile(d, tail)), float(np.percentile(d, 100 - tail))) for d in draws.T]
+    # inverted_cdf: an interval end is one of the resampled ratios (no interpolation between inf and a number)
+    return [(float(np.percentile(d, tail, method="inverted_cdf")),
+             float(np.percentile(d, 100 - tail, method="inverted_cdf"))) for d in draws.T]
 
 
 def verdict(interval: tuple[float, float], target: float, rounds: int) -> str:
@@ -388,14 +402,13 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
                   f"({100 * overruns / ticks:5.3f} %), p99 lateness "
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
-        if "prepare_late" in lp[0]:
-            late = sum(s["prepare_late"] for s in lp)
-            held = sum(s.get("answers_late", 0) for s in lp)
-            print(f"  {policy:<9} preparations past the next deadline {late}; firmware answers too late for "
-                  f"their period (the plant held its command) {held}")
+        late, missed = sum(s["prepare_late"] for s in lp), sum(s["missed_periods"] for s in lp)
+        print(f"  {policy:<9} loop  preparations past the next deadline {late}; missed periods {missed}"
+              + (f"; periods on a held command (a firmware answer too late) {sum(s['held'] for s in lp)}"
+                 if "held" in lp[0] else ""))
         rounds = [(fl[2 * i: 2 * i + 2], loop) for i, loop in enumerate(lp)]
-        targets = (TARGET_OVERRUN_RATIO, TARGET_P99_RATIO)
-        for name, value, interval, target in zip(("overrun", "p99"), pooled_ratios(rounds),
+        targets = (TARGET_OVERRUN_RATIO, TARGET_P99_RATIO, TARGET_OVERRUN_RATIO)
+        for name, value, interval, target in zip(RATIOS, pooled_ratios(rounds),
                                                  bootstrap_ci(rounds), targets, strict=True):
             print(f"  {policy:<9} {name:<7} ratio {value:5.2f} [{interval[0]:.2f}, {interval[1]:.2f}]: "
                   f"{verdict(interval, target, len(rounds))} (target <= {target})")

@@ -542,7 +542,8 @@ def _print_can_summary(s: dict[str, Any]) -> None:
               f"{pacing['overrun_policy']} policy, {pacing['rt_scheduler']} scheduler")
         print(f"  {'tick work':<20} p50 {pacing['work_p50_us']:.0f} us, p99 {pacing['work_p99_us']:.0f} us"
               + (f"; the plant's preparation in the slack: p50 {pacing['prepare_p50_us']:.0f} us, p99 "
-                 f"{pacing['prepare_p99_us']:.0f} us, {pacing['prepare_late']} past the next deadline"
+                 f"{pacing['prepare_p99_us']:.0f} us, {pacing['prepare_late']} past the next deadline; "
+                 f"missed periods {pacing['missed_periods']} ({100 * pacing['missed_fraction']:.2f} %)"
                  if "prepare_late" in pacing else ""))
     floor = pacing.get("host_floor")
     if floor is not None:
@@ -566,9 +567,11 @@ def _print_can_summary(s: dict[str, Any]) -> None:
                          + (f" rejected {bad}" if bad else ""))
         print(f"  {'received by ' + node:<20} " + ", ".join(parts))
     events = wd.get("firmware_events", []) + wd.get("plant_events", [])
+    held = (f", {wd['pwm_periods_missed']} PWM periods missed (the plant held its command)"
+            if wd.get("pwm_periods_missed") else "")
     print(f"  {'watchdog':<20} {len(events)} events, {wd.get('encoder_periods_missed', 0)} encoder periods "
-          f"missed, {wd.get('clear_requests', 0)} clear requests ({wd.get('clears_refused', 0)} refused), "
-          f"safe state {wd.get('safe_state')}")
+          f"missed{held}, {wd.get('clear_requests', 0)} clear requests ({wd.get('clears_refused', 0)} "
+          f"refused), safe state {wd.get('safe_state')}")
     travel = s.get("after_latch_travel_deg")
     if travel is not None:
         moved = ", ".join(f"{t:.2f} deg" for t in travel)

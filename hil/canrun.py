@@ -282,9 +282,9 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
 
     The firmware's safe state (``fw.safe_state``) is also the plant driver's state on its command timeout.
 
-    In real time a paced tick holds all of this process's work of the period: the plant's counts, the
-    firmware's answer, the plant's step and the host's drain (with one node per process, :func:`run_node`,
-    each process's tick holds its own work only).
+    In real time the paced tick holds the plant's counts and the firmware's answer; the plant's step and
+    the host's drain are the tick's preparation (``pacing.prepare_*``; a period whose tick overran or whose
+    preparation ended after the next deadline is a missed period, ``pacing.missed_periods``).
 
     Returns
     -------
@@ -347,10 +347,10 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
                 fwn.step(k, timeout)
                 in_time = pacer.done(k)  # the tick: the sample out, the firmware's ISR and its answer
-                pln.step(k, timeout)  # the plant's preparation of the next sample, in the slack
+                ticks = k + 1
+                pln.step(k, min(timeout, pacer.slack(k)))  # the plant's preparation of the next sample
                 host.drain(t)
                 pacer.prepared(k)
-                ticks = k + 1
                 if not in_time:
                     stopped = "overload"
                     break
@@ -375,7 +375,8 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                     "load_measured": measured_load(host.by_dlc, sim_s, bitrate) if sim_s > 0 else 0.0},
             "pacing": pacing_summary(pacer, ticks, floor),
             "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
-                         "encoder_periods_missed": fwn.missed, **fwn.clear_summary(),
+                         "encoder_periods_missed": fwn.missed, "pwm_periods_missed": pln.missed,
+                         **fwn.clear_summary(),
                          "status_frames": len(pln.status_log), "safe_state": fw.safe_state},
         }
         if junk is not None:
@@ -423,7 +424,11 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     until the watchdog latches (at most ``WATCHDOG_TICKS`` periods, without waiting), so its last PWM frames
     command the safe state; the plant's driver enters its safe state (``fw.safe_state``), as on its own
     command timeout. In lockstep each period waits at most ``peer_timeout_s / 4`` for the peer's frame (a
-    frame lost on the bus costs one missed period, not the run); ``rx_timeout_s`` overrides that wait.
+    frame lost on the bus costs one missed period, not the run); ``rx_timeout_s`` overrides that wait. In
+    real time the plant waits for the firmware's answer until the pacer spins for the next instant (a given
+    ``rx_timeout_s`` can only shorten that), the firmware for the plant's counts up to 1.5 periods; an
+    answer that comes later is counted ``late`` and the plant runs that period on its held command, as a
+    drive keeps its last PWM compare.
 
     Returns
     -------
@@ -473,6 +478,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             # steps through the period, so the next sample is ready at the next instant. In real time the
             # answer may take until the pacer starts to spin for that instant (Realtime.slack); a late
             # preparation delays the next tick (its lateness) and is counted (pacing.prepare_late).
+            # Lockstep: the period's timeout; real time: until the pacer spins for the next instant (a
+            # given rx_timeout_s can only shorten that).
             plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
 
             def period(k: int) -> bool:
@@ -507,10 +514,11 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
                 pacer.wait(k)
                 heard_in_tick = period(k)
                 in_time = pacer.done(k)
-                if prepare(k) or heard_in_tick:
-                    heard = time.perf_counter()
+                ticks = k + 1  # its sample is out (the firmware: its answer)
+                heard_in_slack = prepare(k)
                 pacer.prepared(k)
-                ticks = k + 1
+                if heard_in_tick or heard_in_slack:
+                    heard = time.perf_counter()
                 silence = time.perf_counter() - heard
                 if silence > peer_timeout_s:
                     stopped = "peer_lost"
@@ -544,7 +552,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             nan = np.full((ticks, fw.n_joints), np.nan)
             trace = Trace(t=np.arange(ticks) * dt, q_des=nan, q_true=node.record_q[:ticks].copy(),
                           q_meas=nan.copy(), volts=nan.copy(), fault=np.zeros(ticks, np.int64))
-            summary["watchdog"]["status_frames"] = len(node.status_log)
+            summary["watchdog"].update({"status_frames": len(node.status_log),
+                                        "pwm_periods_missed": node.missed})
             return CanRun(summary, trace, node.record_counts[:ticks].copy())
         summary["watchdog"].update({"encoder_periods_missed": node.missed, **node.clear_summary()})
         return CanRun(summary, None, None, {"dbg": node.record_dbg[:ticks].copy(),

@@ -507,6 +507,7 @@ class PlantNode:
                                                        for f in pwm})
         self._tx_enc = [(FrameCodec(f.message), tuple((j, f"Count{j + 1}") for j in f.joints)) for f in enc]
         self._pwm_name = {f.frame_id: f.name for f in pwm}
+        self.missed = 0  # periods stepped without every PWM frame of theirs (on the held command)
         self.sensor_faults = sensor_faults
         self.cmd_timeout = cmd_timeout_ticks
         self.safe_drive = safe_drive(safe_state)
@@ -614,6 +615,8 @@ class PlantNode:
             self.last_cmd_tick[fid] = k
 
         complete = _poll(self.bus, timeout, take, lambda: len(got) == len(self._pwm))
+        if not complete:
+            self.missed += 1
         if got:
             self.heard = True
             cmd[self._drive] = max(got.values(), key=_DRIVE_RANK.__getitem__)

@@ -20,9 +20,14 @@ pacer with no work):
   that started more than one period late.
 - preparation (a node that publishes at the deadline and prepares the next publication in the slack, as a
   HIL plant simulator does: :meth:`Realtime.slack`, :meth:`Realtime.prepared`): its time, from ``e_k`` to
-  the end of the preparation, and whether it ended after the next tick's deadline ``d_k + period`` (then
-  that tick starts late: a late preparation shows in the next tick's lateness, and beyond a period in its
-  overruns, like any stall).
+  the end of the preparation, and whether it ended after the next tick's deadline ``d_{k+1}`` (after a
+  ``skip`` re-anchor, the re-anchored one). A late preparation delays that tick (its lateness; beyond
+  a period, its overrun).
+- missed period: its tick overran, or its preparation ended after the next deadline (counted once). This is
+  a real-time target's overrun for a step computed ahead ("the step was not done by the next sample hit"):
+  ``missed_periods`` and ``missed_fraction`` in the summary, equal to the overruns for a pacer whose node
+  prepares nothing (the floor). Overruns measure what the loop does at its instants against the floor's
+  stalls; missed periods, whether all of each period's work fits in the period.
 
 Overrun policies (:data:`OVERRUN_POLICIES`), i.e. what happens to the schedule after a stall:
 
@@ -155,6 +160,9 @@ class Realtime(Lockstep):
         Time of each tick's preparation, from :meth:`done` to :meth:`prepared` (s; 0 without one).
     prepare_late : int
         Preparations that ended after the next tick's deadline.
+    missed : int
+        Periods whose tick ended in its slot but whose preparation ended after the next deadline (with
+        :attr:`overruns`: the missed periods, ``missed_periods`` in the summary).
     overruns : int
         Ticks that did not finish inside their period slot.
     skipped_periods : int
@@ -189,7 +197,9 @@ class Realtime(Lockstep):
         self.work = np.zeros(n_ticks, np.float64)
         self.prepare = np.zeros(n_ticks, np.float64)
         self.prepare_late = self._prepared = 0
-        self._end = 0.0
+        self._end = self._next = 0.0
+        self._overran = False
+        self.missed = 0
         self.overruns = 0
         self.skipped_periods = 0
         self.ticks = 0
@@ -203,6 +213,7 @@ class Realtime(Lockstep):
         self.work.fill(0.0)
         self.prepare.fill(0.0)
         self.overruns = self.skipped_periods = self.ticks = self.prepare_late = self._prepared = 0
+        self.missed = 0
         self.stopped_by_overload = False
         self._gc = gc.isenabled()
         gc.disable()
@@ -233,6 +244,7 @@ class Realtime(Lockstep):
         self._slot_end = deadline + period
         if late >= period and self._skip:
             self.skipped_periods += int(late / period)  # next deadline: the next boundary after now
+        self._next = self.t0 + (k + 1 + self.skipped_periods) * period  # tick k + 1's deadline
 
     def done(self, k: int) -> bool:
         """Tick ``k``'s work finished: count an overrun if it ended past the end of its period slot.
@@ -243,7 +255,8 @@ class Realtime(Lockstep):
         self.ticks = k + 1
         self._end = now
         self.work[k] = now - self._start
-        if now > self._slot_end:
+        self._overran = now > self._slot_end
+        if self._overran:
             self.overruns += 1
             if self.overruns > self.budget:
                 self.stopped_by_overload = True
@@ -253,7 +266,7 @@ class Realtime(Lockstep):
     def slack(self, k: int) -> float:
         """Seconds from now until the pacer starts to busy-wait for the deadline of tick ``k + 1`` (0 when
         that is past): how long a preparation after tick ``k`` may wait for input and still end in time."""
-        return max(0.0, self._slot_end - self.spin - time.perf_counter())
+        return max(0.0, self._next - self.spin - time.perf_counter())
 
     def prepared(self, k: int) -> None:
         """The preparation after tick ``k`` ended: record its time, count it late if it ended after the
@@ -261,8 +274,10 @@ class Realtime(Lockstep):
         now = time.perf_counter()
         self.prepare[k] = now - self._end
         self._prepared += 1
-        if now > self._slot_end:
+        if now > self._next:
             self.prepare_late += 1
+            if not self._overran:  # a period is missed once: by its tick or by its preparation
+                self.missed += 1
 
     def stop(self) -> None:
         """End of the run: restore the scheduler and the garbage collector."""
@@ -289,6 +304,8 @@ class Realtime(Lockstep):
             "lateness_max_us": float(lat.max()) * 1e6 if lat.size else 0.0,
             "overruns": self.overruns,
             "overrun_fraction": self.overruns / max(1, self.ticks),
+            "missed_periods": self.overruns + self.missed,
+            "missed_fraction": (self.overruns + self.missed) / max(1, self.ticks),
             "overrun_budget": self.budget,
             "stopped_by_overload": self.stopped_by_overload,
             "rt_scheduler": self.rt_scheduler,

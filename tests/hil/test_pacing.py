@@ -90,11 +90,11 @@ def test_a_preparation_that_ends_after_the_next_deadline_is_counted_and_delays_t
     """Ticks publish in 0.1 ms; the preparation after tick 5 takes 1.4 ms instead of 0.3 ms: it is counted
     late, tick 6 starts 0.5 ms late (its lateness, not an overrun of tick 5) and still prepares in time, and
     the slack a preparation may take ends spin_s before the next deadline."""
-    p = Realtime(12, 1e-3, overrun_budget=12, spin_s=2e-4, overrun_policy=policy)
+    p = Realtime(8, 1e-3, overrun_budget=8, spin_s=2e-4, overrun_policy=policy)
     slacks = []
     p.start()
     try:
-        for k in range(12):
+        for k in range(8):
             p.wait(k)
             clock.stall(1e-4)
             assert p.done(k)
@@ -106,16 +106,60 @@ def test_a_preparation_that_ends_after_the_next_deadline_is_counted_and_delays_t
     assert slacks[0] == pytest.approx(1e-3 - 1e-4 - 2e-4, abs=1e-6)  # until the spin for tick 1
     assert p.prepare[5] == pytest.approx(1.4e-3, abs=1e-6) and p.prepare[4] == pytest.approx(3e-4, abs=1e-6)
     assert p.lateness[6] == pytest.approx(0.5e-3, abs=1e-6) and p.overruns == 0
-    s = p.summary(12)
+    s = p.summary(8)
     assert s["prepare_late"] == p.prepare_late == 1
     assert s["prepare_max_us"] == pytest.approx(1400, abs=0.1)
     assert s["prepare_p50_us"] == pytest.approx(300, abs=1)
 
 
+def test_after_a_skip_the_preparation_has_the_re_anchored_deadline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stall makes tick 4 start 1.2 ms late; under skip the next deadline moves a period on, and the slack
+    and the lateness of tick 4's preparation are counted from that deadline (not from the skipped one)."""
+    fake = FakeClock(oversleep={4: 1.2e-3})
+    monkeypatch.setattr(pacing, "time", fake)
+    p = Realtime(8, 1e-3, overrun_budget=8, spin_s=0.0, overrun_policy="skip")
+    slacks = []
+    p.start()
+    try:
+        for k in range(8):
+            p.wait(k)
+            fake.stall(1e-4)
+            p.done(k)
+            slacks.append(p.slack(k))
+            fake.stall(3e-4)
+            p.prepared(k)
+    finally:
+        p.stop()
+    assert p.skipped_periods == 1 and p.lateness[4] == pytest.approx(1.2e-3, abs=1e-6)
+    assert slacks[4] == pytest.approx(2e-3 - 1.2e-3 - 1e-4, abs=1e-6)  # until tick 5's moved deadline
+    assert p.prepare_late == 0 and p.overruns == 1  # tick 4's own late start only
+    assert p.summary(8)["missed_periods"] == 1
+
+
+def test_a_missed_period_is_counted_once_by_its_tick_or_by_its_preparation(clock: FakeClock) -> None:
+    """Tick 2 overruns (1.2 ms of work) and its preparation ends late too: one missed period; tick 5 ends in
+    time but its preparation does not: a second one."""
+    p = Realtime(8, 1e-3, overrun_budget=8, spin_s=0.0)
+    p.start()
+    try:
+        for k in range(8):
+            p.wait(k)
+            clock.stall(1.2e-3 if k == 2 else 1e-4)
+            p.done(k)
+            clock.stall(1.1e-3 if k == 5 else 1e-4)
+            p.prepared(k)
+    finally:
+        p.stop()
+    s = p.summary(8)
+    assert s["overruns"] == 1 and s["prepare_late"] == 2
+    assert s["missed_periods"] == 2 and s["missed_fraction"] == pytest.approx(2 / 8)
+
+
 def test_a_pacer_without_preparations_reports_none_and_lockstep_never_limits_one() -> None:
     p = Realtime(3, 1e-3, overrun_budget=3)
     _run(p, 3, -1, 0.0)
-    assert not any(key.startswith("prepare") for key in p.summary(3))
+    s = p.summary(3)
+    assert not any(key.startswith("prepare") for key in s) and s["missed_periods"] == s["overruns"]
     lock = pacing.Lockstep()
     assert lock.slack(0) == math.inf and lock.prepared(0) is None
 
