@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -84,6 +85,25 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
     assert s["lateness_max_us"] == pytest.approx(4500, abs=0.1)
 
 
+def _run_prepared(pacer: Realtime, clock: FakeClock, n: int, work: Callable[[int], float],
+                  prepare: Callable[[int], float]) -> list[float]:
+    """``n`` ticks of ``work(k)`` s each, each followed by a preparation of ``prepare(k)`` s; the slack
+    the pacer gave each preparation."""
+    slacks = []
+    pacer.start()
+    try:
+        for k in range(n):
+            pacer.wait(k)
+            clock.stall(work(k))
+            pacer.done(k)
+            slacks.append(pacer.slack(k))
+            clock.stall(prepare(k))
+            pacer.prepared(k)
+    finally:
+        pacer.stop()
+    return slacks
+
+
 @pytest.mark.parametrize("policy", OVERRUN_POLICIES)
 def test_a_preparation_that_ends_after_the_next_deadline_is_counted_and_delays_that_tick(
         clock: FakeClock, policy: str) -> None:
@@ -91,18 +111,7 @@ def test_a_preparation_that_ends_after_the_next_deadline_is_counted_and_delays_t
     late, tick 6 starts 0.5 ms late (its lateness, not an overrun of tick 5) and still prepares in time, and
     the slack a preparation may take ends spin_s before the next deadline."""
     p = Realtime(8, 1e-3, overrun_budget=8, spin_s=2e-4, overrun_policy=policy)
-    slacks = []
-    p.start()
-    try:
-        for k in range(8):
-            p.wait(k)
-            clock.stall(1e-4)
-            assert p.done(k)
-            slacks.append(p.slack(k))
-            clock.stall(1.4e-3 if k == 5 else 3e-4)
-            p.prepared(k)
-    finally:
-        p.stop()
+    slacks = _run_prepared(p, clock, 8, lambda k: 1e-4, lambda k: 1.4e-3 if k == 5 else 3e-4)
     assert slacks[0] == pytest.approx(1e-3 - 1e-4 - 2e-4, abs=1e-6)  # until the spin for tick 1
     assert p.prepare[5] == pytest.approx(1.4e-3, abs=1e-6) and p.prepare[4] == pytest.approx(3e-4, abs=1e-6)
     assert p.lateness[6] == pytest.approx(0.5e-3, abs=1e-6) and p.overruns == 0
@@ -118,18 +127,7 @@ def test_after_a_skip_the_preparation_has_the_re_anchored_deadline(monkeypatch: 
     fake = FakeClock(oversleep={4: 1.2e-3})
     monkeypatch.setattr(pacing, "time", fake)
     p = Realtime(8, 1e-3, overrun_budget=8, spin_s=0.0, overrun_policy="skip")
-    slacks = []
-    p.start()
-    try:
-        for k in range(8):
-            p.wait(k)
-            fake.stall(1e-4)
-            p.done(k)
-            slacks.append(p.slack(k))
-            fake.stall(3e-4)
-            p.prepared(k)
-    finally:
-        p.stop()
+    slacks = _run_prepared(p, fake, 8, lambda k: 1e-4, lambda k: 3e-4)
     assert p.skipped_periods == 1 and p.lateness[4] == pytest.approx(1.2e-3, abs=1e-6)
     assert slacks[4] == pytest.approx(2e-3 - 1.2e-3 - 1e-4, abs=1e-6)  # until tick 5's moved deadline
     assert p.prepare_late == 0 and p.overruns == 1  # tick 4's own late start only
@@ -140,16 +138,7 @@ def test_a_missed_period_is_counted_once_by_its_tick_or_by_its_preparation(clock
     """Tick 2 overruns (1.2 ms of work) and its preparation ends late too: one missed period; tick 5 ends in
     time but its preparation does not: a second one."""
     p = Realtime(8, 1e-3, overrun_budget=8, spin_s=0.0)
-    p.start()
-    try:
-        for k in range(8):
-            p.wait(k)
-            clock.stall(1.2e-3 if k == 2 else 1e-4)
-            p.done(k)
-            clock.stall(1.1e-3 if k == 5 else 1e-4)
-            p.prepared(k)
-    finally:
-        p.stop()
+    _run_prepared(p, clock, 8, lambda k: 1.2e-3 if k == 2 else 1e-4, lambda k: 1.1e-3 if k == 5 else 1e-4)
     s = p.summary(8)
     assert s["overruns"] == 1 and s["prepare_late"] == 2
     assert s["missed_periods"] == 2 and s["missed_fraction"] == pytest.approx(2 / 8)
