@@ -18,9 +18,10 @@ spans little more than their range: a 10 s run has 5-15 overruns, and the floor 
 Overrun and lateness are defined in :mod:`hil.pacing`; the floor and the loop are measured the same way.
 Beside the goal's two ratios, the missed periods of the loop (a tick that overran or a preparation that
 ended after the next deadline: :mod:`hil.pacing`) against the floor's overruns, with the same 1.5 target:
-the stricter reading, in which all of each period's work must fit in the period. The plant prepares in the
-slack since issue 9's last round; the overrun ratios measured before it (README) counted the plant's step
-inside the tick, which is what the missed-period ratio counts now.
+a stricter reading than the floor's own overrun (:mod:`hil.pacing`), and without the periods a two-process
+plant ran on a held command (printed beside it). The plant prepares in the slack since issue 9's last
+round; the overrun ratios measured before it (README) counted the plant's step inside the tick, which the
+missed-period ratio comes closest to now.
 
 ``--spin-study`` instead compares busy-wait lengths (``spin_s``), floor and loop interleaved (one short run
 of each per value and round, so that every value sees the same host load); ``--host-study`` compares host

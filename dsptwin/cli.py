@@ -567,7 +567,7 @@ def _print_can_summary(s: dict[str, Any]) -> None:
                          + (f" rejected {bad}" if bad else ""))
         print(f"  {'received by ' + node:<20} " + ", ".join(parts))
     events = wd.get("firmware_events", []) + wd.get("plant_events", [])
-    held = (f", {wd['pwm_periods_missed']} PWM periods missed (the plant held its command)"
+    held = (f", {wd['pwm_periods_missed']} PWM periods missed (run without all their PWM frames)"
             if wd.get("pwm_periods_missed") else "")
     print(f"  {'watchdog':<20} {len(events)} events, {wd.get('encoder_periods_missed', 0)} encoder periods "
           f"missed{held}, {wd.get('clear_requests', 0)} clear requests ({wd.get('clears_refused', 0)} "

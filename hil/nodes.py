@@ -507,7 +507,7 @@ class PlantNode:
                                                        for f in pwm})
         self._tx_enc = [(FrameCodec(f.message), tuple((j, f"Count{j + 1}") for j in f.joints)) for f in enc]
         self._pwm_name = {f.frame_id: f.name for f in pwm}
-        self.missed = 0  # periods stepped without every PWM frame of theirs (on the held command)
+        self.missed = 0  # periods stepped without every PWM frame of theirs (held command, or safe drive)
         self.sensor_faults = sensor_faults
         self.cmd_timeout = cmd_timeout_ticks
         self.safe_drive = safe_drive(safe_state)

@@ -27,7 +27,11 @@ pacer with no work):
   a real-time target's overrun for a step computed ahead ("the step was not done by the next sample hit"):
   ``missed_periods`` and ``missed_fraction`` in the summary, equal to the overruns for a pacer whose node
   prepares nothing (the floor). Overruns measure what the loop does at its instants against the floor's
-  stalls; missed periods, whether all of each period's work fits in the period.
+  stalls; missed periods, whether each period's work ends by the next instant. Stricter than the floor's
+  overrun (any overshoot of the next deadline counts, and one long stall can miss two periods), so a ratio
+  of missed periods to the floor's overruns bounds what the loop adds from above. A period a node ran
+  without its input (a plant on its held command: ``watchdog.pwm_periods_missed``) is not a missed period
+  here: the node reports it.
 
 Overrun policies (:data:`OVERRUN_POLICIES`), i.e. what happens to the schedule after a stall:
 

@@ -50,8 +50,16 @@ def test_an_in_process_bus_equals_direct_loop_bit_for_bit(fw, direct, mode: str,
     assert s["ticks"] == n and s["frames"]["sent"]["ENCODER"] == n and s["frames"]["sent"]["PWM"] == n
     assert s["frames"]["received"]["firmware"]["ENCODER"]["ok"] == n
     assert s["frames"]["received"]["plant"]["PWM"]["ok"] == n
-    assert s["watchdog"]["encoder_periods_missed"] == 0
+    assert s["watchdog"]["encoder_periods_missed"] == s["watchdog"]["pwm_periods_missed"] == 0
     assert s["bus"]["load_measured"] == pytest.approx(0.25115, abs=0.002)
+
+
+def test_the_plant_counts_the_periods_it_ran_without_their_pwm_frames(fw) -> None:
+    """The firmware's PWM frames of 0.2-0.25 s are cut: 50 periods on a held command, and no other."""
+    res = run_can(fw, seconds=0.4, interface="inproc", channel="pwm-held",
+                  windows={"firmware": [Window(0.2, 0.25, frozenset({PWM_ID}))]})
+    assert res.summary["watchdog"]["pwm_periods_missed"] == 50
+    assert res.summary["frames"]["received"]["plant"]["PWM"]["ok"] == 400 - 50
 
 
 def test_watchdog_trips_latches_zero_volts_until_clear(fw) -> None:

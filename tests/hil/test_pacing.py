@@ -144,11 +144,12 @@ def test_a_missed_period_is_counted_once_by_its_tick_or_by_its_preparation(clock
     assert s["missed_periods"] == 2 and s["missed_fraction"] == pytest.approx(2 / 8)
 
 
-def test_a_pacer_without_preparations_reports_none_and_lockstep_never_limits_one() -> None:
-    p = Realtime(3, 1e-3, overrun_budget=3)
-    _run(p, 3, -1, 0.0)
-    s = p.summary(3)
-    assert not any(key.startswith("prepare") for key in s) and s["missed_periods"] == s["overruns"]
+def test_a_pacer_without_preparations_reports_none_and_lockstep_never_limits_one(clock: FakeClock) -> None:
+    p = Realtime(4, 1e-3, overrun_budget=4, spin_s=0.0)
+    _run(p, 4, 1, 1.5e-3, clock.stall)  # tick 1 overruns
+    s = p.summary(4)
+    assert not any(key.startswith("prepare") for key in s)
+    assert s["overruns"] == s["missed_periods"] == 1
     lock = pacing.Lockstep()
     assert lock.slack(0) == math.inf and lock.prepared(0) is None
 
