@@ -44,7 +44,7 @@ transport and round; the round trip is the tick's work.
 Usage::
 
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3
-    python benchmarks/realtime_pacing.py --seconds 5 --repeat 30 --policy skip        # a settled ratio
+    python benchmarks/realtime_pacing.py --seconds 4 --repeat 40 --policy skip        # ratios with intervals
     python benchmarks/realtime_pacing.py --bus-study --seconds 3 --repeat 5
     python benchmarks/realtime_pacing.py --seconds 10 --policy skip --rt-priority 50
     python benchmarks/realtime_pacing.py --seconds 10 --repeat 3 --policy skip --two-process [--pin]
@@ -288,13 +288,17 @@ def transport_study(policy: str, seconds: float, repeat: int, rt_priority: int |
           "(work = round trip; overrun %: pooled)")
     for transport, runs in rows.items():
         fl, lp = runs["floor"], runs["loop"]
-        f_frac = sum(s["overruns"] for s in fl) / sum(s["ticks"] for s in fl)
-        l_frac = sum(s["overruns"] for s in lp) / sum(s["ticks"] for s in lp)
+        f_frac, l_frac = pooled_fraction(fl), pooled_fraction(lp)
         late = sum(s["lost"] for s in lp)
         print(f"  {transport:<14} floor {100 * f_frac:5.3f} % | ping-pong {100 * l_frac:5.3f} % ({late} "
               f"late), ratio {ratio(l_frac, f_frac):5.2f} (<= {TARGET_OVERRUN_RATIO}) | round trip p50 "
               f"{statistics.median(s['work_p50_us'] for s in lp):4.0f} us, p99 "
               f"{statistics.median(s['work_p99_us'] for s in lp):4.0f} us")
+
+
+def pooled_fraction(runs: list[dict], key: str = "overruns") -> float:
+    """``key`` (overruns, missed periods) over all the ticks of ``runs``."""
+    return sum(s[key] for s in runs) / sum(s["ticks"] for s in runs)
 
 
 def ratio(a: float, b: float) -> float:
@@ -330,9 +334,8 @@ def pooled_ratios(rounds: list[tuple[list[dict], dict]]) -> tuple[float, float, 
     floors, its loop run)."""
     floors = [f for fl, _ in rounds for f in fl]
     loops = [lp for _, lp in rounds]
-    f_frac = sum(s["overruns"] for s in floors) / sum(s["ticks"] for s in floors)
-    l_frac = sum(s["overruns"] for s in loops) / sum(s["ticks"] for s in loops)
-    l_missed = sum(s["missed_periods"] for s in loops) / sum(s["ticks"] for s in loops)
+    f_frac, l_frac, l_missed = pooled_fraction(floors), pooled_fraction(loops), \
+        pooled_fraction(loops, "missed_periods")
     return (ratio(l_frac, f_frac), ratio(statistics.median(s["lateness_p99_us"] for s in loops),
                                          statistics.median(s["lateness_p99_us"] for s in floors)),
             ratio(l_missed, f_frac))

@@ -477,9 +477,8 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             # the step before it), then, in the slack, the firmware's answer to it is taken and the plant
             # steps through the period, so the next sample is ready at the next instant. In real time the
             # answer may take until the pacer starts to spin for that instant (Realtime.slack); a late
-            # preparation delays the next tick (its lateness) and is counted (pacing.prepare_late).
-            # Lockstep: the period's timeout; real time: until the pacer spins for the next instant (a
-            # given rx_timeout_s can only shorten that).
+            # preparation delays the next tick (its lateness) and is counted (pacing.prepare_late). In
+            # lockstep the answer has the period's timeout; a given rx_timeout_s can only shorten the wait.
             plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
 
             def period(k: int) -> bool:

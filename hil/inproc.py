@@ -97,6 +97,7 @@ class InProcessBus(can.BusABC):
     def __init__(self, channel: object = DEFAULT_CHANNEL, can_filters: CanFilters | None = None, *,
                  receive_own_messages: bool = False, preserve_timestamps: bool = False,
                  rx_queue_size: int = 0, **kwargs: object) -> None:
+        self._open = False  # shutdown() is safe on a bus whose __init__ failed
         try:
             hash(channel)
         except TypeError as exc:
@@ -104,7 +105,6 @@ class InProcessBus(can.BusABC):
         if isinstance(rx_queue_size, bool) or not (isinstance(rx_queue_size, int) and rx_queue_size >= 0):
             raise can.CanInitializationError(f"rx_queue_size = {rx_queue_size!r}: must be an integer >= 0 "
                                              "(0: no limit)")
-        self._open = False  # shutdown() is safe on a bus whose __init__ failed
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self.channel = channel
         self.channel_info = f"inproc channel {channel!r}"

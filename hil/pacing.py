@@ -293,7 +293,7 @@ class Realtime(Lockstep):
             gc.enable()
 
     def summary(self, ticks: int) -> dict:
-        """Lateness and work p50/p99/max (microseconds), overruns, policy and skipped periods.
+        """Lateness and work p50/p99/max (microseconds), overruns, missed periods, policy and skipped periods.
 
         Also whether the overload handler stopped the run and which scheduler ran it, and, for a node that
         prepared in the slack, ``prepare_p50_us``, ``prepare_p99_us``, ``prepare_max_us`` and
