@@ -334,6 +334,7 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
         pacer, floor = _pacer(mode == "realtime", n, dt, overrun_budget, rt_priority, overrun_policy,
                               host_floor_s)
         ticks, stopped = 0, "completed"
+        pln.prepare_sample(0)
         pacer.start()
         try:
             for k in range(n):
@@ -342,13 +343,15 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
                 pacer.wait(k)
                 if k in clear_ticks:
                     host.send_clear(t)
-                pln.send_counts(k)
+                pln.publish()
                 if junk is not None and (n_junk := junk(t)) > 0:
                     host.send_junk(t, burst_frames(junk_rng, n_junk))
                 fwn.step(k, timeout)
                 in_time = pacer.done(k)  # the tick: the sample out, the firmware's ISR and its answer
                 ticks = k + 1
                 pln.step(k, min(timeout, pacer.slack(k)))  # the plant's preparation of the next sample
+                if k + 1 < n:
+                    pln.prepare_sample(k + 1)
                 host.drain(t)
                 pacer.prepared(k)
                 if not in_time:
@@ -481,13 +484,17 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
             # lockstep the answer has the period's timeout; a given rx_timeout_s can only shorten the wait.
             plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
 
+            node.prepare_sample(0)
+
             def period(k: int) -> bool:
-                node.send_counts(k)
+                node.publish()
                 return False  # the answer comes in the slack
 
             def prepare(k: int) -> bool:
                 now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
                 node.step(k, min(plant_wait, pacer.slack(k)))
+                if k + 1 < n:
+                    node.prepare_sample(k + 1)
                 now[0] = (k + 1) * dt
                 return node.heard
         else:

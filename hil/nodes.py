@@ -5,10 +5,11 @@ Each node owns one python-can bus and talks only through frames of its arm's pro
 :mod:`hil.dbcgen` for N joints: two joints per ENCODER and per PWM frame). One control period ``k`` is, as in
 the direct loop (:mod:`hil.loop`)::
 
-    plant.send_counts(k)   ENCODER frames with the counts after plant step k-1 (0 at power-up)
-    firmware.step(k)       wait for the period's sample, ISR(counts, rx_ok), PWM frames (+ STATUS at 10 Hz /
-                           on change)
-    plant.step(k)          wait for the PWM frames of period k, apply them, plant step -> counts
+    plant.publish()            ENCODER frames of period k: the counts after plant step k-1 (0 at power-up)
+    firmware.step(k)           wait for the period's sample, ISR(counts, rx_ok), PWM frames (+ STATUS at
+                               10 Hz / on change)
+    plant.step(k)              wait for the PWM frames of period k, apply them, plant step -> counts
+    plant.prepare_sample(k+1)  encode the next period's ENCODER frames (period 0's: before the first)
 
 With ``sync=True`` (both nodes count the same periods: lockstep, or both in one process) a frame whose
 rolling counter is not the current period's is ``late`` and ignored; with ``sync=False`` (a node paced by
@@ -518,6 +519,8 @@ class PlantNode:
         self.timed_out = False
         self.heard = False
         self.sent = dict.fromkeys(_names(enc), 0)
+        self._enc_names = _names(enc)
+        self._sample: list[can.Message | None] = [None] * len(enc)  # the next period's (prepare_sample)
         self.events: list[dict] = []
         self.status_log: list[tuple[int, int, int, int]] = []  # (tick, state, fault_flags, overruns)
         self.record_q = np.zeros((n_record, n), np.float64)
@@ -578,15 +581,22 @@ class PlantNode:
                 return True
         return False
 
-    def send_counts(self, k: int) -> None:
-        """Send the ENCODER frames of period ``k`` (counts after step ``k - 1``); record the true angles."""
+    def prepare_sample(self, k: int) -> None:
+        """Encode the ENCODER frames of period ``k`` (counts after step ``k - 1``) for :meth:`publish`;
+        record the true angles. Call once per period, after step ``k - 1`` (before the first period: 0)."""
         c = self.counts if self.sensor_faults is None else self.sensor_faults.apply(k * self.dt, self.counts)
-        for codec, joints in self._tx_enc:
-            self.bus.send(codec.encode(counter=k, **{name: to_s24(c[j]) for j, name in joints}))
-            self.sent[codec.message.name] += 1
+        for i, (codec, joints) in enumerate(self._tx_enc):
+            self._sample[i] = codec.encode(counter=k, **{name: to_s24(c[j]) for j, name in joints})
         if k < self.record_q.shape[0]:
             self.record_q[k] = self.state[:self.n_joints]  # both plants keep the link angles first
             self.record_counts[k] = self.counts
+
+    def publish(self) -> None:
+        """Send the ENCODER frames :meth:`prepare_sample` encoded: at the period's instant only the bus
+        writes are left (as a HIL simulator writes the outputs its last step computed)."""
+        for name, msg in zip(self._enc_names, self._sample, strict=True):
+            self.bus.send(msg)
+            self.sent[name] += 1
 
     def step(self, k: int, timeout: float = 0.0, sync: bool = True) -> bool:
         """Wait for the PWM frames of period ``k``, apply them (or hold / time out) and step the plant.
