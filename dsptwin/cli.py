@@ -9,17 +9,18 @@ Angles are printed in degrees, everything inside is SI.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dsptwin import __version__
-from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES
+from hil.pacing import DEFAULT_OVERRUN_POLICY, OVERRUN_POLICIES, quiet_thread_pools
 from tuning.optimizer import ALL_METHODS, METHODS
 
 #: The extra of pyproject.toml that installs an optional package a command may need.
@@ -476,6 +477,18 @@ def _stopped_early(command: str, summary: dict[str, Any]) -> int:
     return 130 if summary.get("stop_reason") == "interrupted" else 3
 
 
+def _quiet_in_realtime(command: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """Run a CAN command with one-thread BLAS pools in ``--mode realtime`` from its first step: building the
+    firmware and the plant makes the BLAS calls whose workers would spin as the clock starts (hil.pacing)."""
+    @functools.wraps(command)
+    def run(a: argparse.Namespace) -> int:
+        with quiet_thread_pools(a.mode == "realtime"):
+            return command(a)
+
+    return run
+
+
+@_quiet_in_realtime
 def cmd_hil(a: argparse.Namespace) -> int:
     from hil.canrun import run_can
     from tuning import report
@@ -600,6 +613,7 @@ def _node_trace(role: str, res: Any, fw: Any) -> Any:
     return tr
 
 
+@_quiet_in_realtime
 def cmd_hil_node(a: argparse.Namespace) -> int:
     from hil.bus import check_cross_process
     from hil.canrun import run_node

@@ -37,7 +37,7 @@ from hil.faults import FaultConfig, FaultyBus, SensorFault, SensorFaults, Window
 from hil.logs import FrameLog
 from hil.loop import Trace, loop_plant, n_ticks_of
 from hil.nodes import FirmwareNode, PlantNode, no_load_link_speeds
-from hil.pacing import DEFAULT_OVERRUN_POLICY, Lockstep, Realtime, measure_host_floor
+from hil.pacing import DEFAULT_OVERRUN_POLICY, Lockstep, Realtime, measure_host_floor, quiet_thread_pools
 from hil.protocol import CLEAR_FAULT_ID, CLEAR_KEY, FrameCodec, protocol_database
 from hil.scenario import burst_frames
 from plant.armfile import ArmModel
@@ -317,83 +317,85 @@ def run_can(fw: Firmware, gains: np.ndarray | None = None, plant_params: PlantPa
     def clock() -> float:
         return now[0]
 
-    buses: list[can.BusABC] = []
-    host = None
-    try:
-        buses += [open_bus(iface, chan, bitrate) for _ in range(3)]
-        fw_bus = _wrap(buses[0], faults.get("firmware"), windows.get("firmware", ()), ss_fw, clock)
-        pl_bus = _wrap(buses[1], faults.get("plant"), windows.get("plant", ()), ss_pl, clock)
-        buses[0], buses[1] = fw_bus, pl_bus  # a fault wrapper shuts its own bus down with it
-        host = _Host(buses[2], log, fw.n_joints)
-        fwn = FirmwareNode(fw_bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
-        sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
-        pln = PlantNode(pl_bus, plant_params, fw.tbprd, n_record=n,
-                        cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors,
-                        safe_state=fw.safe_state, board=fw.io.board)
-        clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
-        pacer, floor = _pacer(mode == "realtime", n, dt, overrun_budget, rt_priority, overrun_policy,
-                              host_floor_s)
-        ticks, stopped = 0, "completed"
-        pln.prepare_sample(0)
-        pacer.start()
+    with quiet_thread_pools(mode == "realtime"):  # no BLAS worker spins beside the loop (hil.pacing)
+        buses: list[can.BusABC] = []
+        host = None
         try:
-            for k in range(n):
-                t = k * dt
-                now[0] = t
-                pacer.wait(k)
-                if k in clear_ticks:
-                    host.send_clear(t)
-                pln.publish()
-                if junk is not None and (n_junk := junk(t)) > 0:
-                    host.send_junk(t, burst_frames(junk_rng, n_junk))
-                fwn.step(k, timeout)
-                in_time = pacer.done(k)  # the tick: the sample out, the firmware's ISR and its answer
-                ticks = k + 1
-                pln.step(k, min(timeout, pacer.slack(k)))  # the plant's preparation of the next sample
-                if k + 1 < n:
-                    pln.prepare_sample(k + 1)
-                host.drain(t)
-                pacer.prepared(k)
-                if not in_time:
-                    stopped = "overload"
-                    break
-        except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
-            stopped = "interrupted"
+            buses += [open_bus(iface, chan, bitrate) for _ in range(3)]
+            fw_bus = _wrap(buses[0], faults.get("firmware"), windows.get("firmware", ()), ss_fw, clock)
+            pl_bus = _wrap(buses[1], faults.get("plant"), windows.get("plant", ()), ss_pl, clock)
+            buses[0], buses[1] = fw_bus, pl_bus  # a fault wrapper shuts its own bus down with it
+            host = _Host(buses[2], log, fw.n_joints)
+            fwn = FirmwareNode(fw_bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
+            sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
+            pln = PlantNode(pl_bus, plant_params, fw.tbprd, n_record=n,
+                            cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), sensor_faults=sensors,
+                            safe_state=fw.safe_state, board=fw.io.board)
+            clear_ticks = {int(round(t / dt)) for t in clear_fault_at}
+            pacer, floor = _pacer(mode == "realtime", n, dt, overrun_budget, rt_priority, overrun_policy,
+                                  host_floor_s)
+            ticks, stopped = 0, "completed"
+            pln.prepare_sample(0)
+            pacer.start()
+            try:
+                for k in range(n):
+                    t = k * dt
+                    now[0] = t
+                    pacer.wait(k)
+                    if k in clear_ticks:
+                        host.send_clear(t)
+                    pln.publish()
+                    if junk is not None and (n_junk := junk(t)) > 0:
+                        host.send_junk(t, burst_frames(junk_rng, n_junk))
+                    fwn.step(k, timeout)
+                    in_time = pacer.done(k)  # the tick: the sample out, the firmware's ISR and its answer
+                    ticks = k + 1
+                    pln.step(k, min(timeout, pacer.slack(k)))  # the plant's preparation of the next sample
+                    if k + 1 < n:
+                        pln.prepare_sample(k + 1)
+                    host.drain(t)
+                    pacer.prepared(k)
+                    if not in_time:
+                        stopped = "overload"
+                        break
+            except KeyboardInterrupt:  # Ctrl-C: the run so far is reported (and logged as partial)
+                stopped = "interrupted"
+            finally:
+                pacer.stop()
+            for b in (fw_bus, pl_bus):
+                if isinstance(b, FaultyBus):
+                    b.flush_held()
+            host.drain(ticks * dt, 0.0 if iface in IN_PROCESS_INTERFACES else 0.05)
+            host.close(stopped == "completed")
+            sim_s = ticks * dt
+            summary = {
+                "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
+                "joints": fw.n_joints, "ticks": ticks, "seconds": sim_s, "stop_reason": stopped,
+                "frames": _frames_summary({**fwn.sent, **pln.sent, "CLEAR_FAULT": host.clears_sent},
+                                          {"firmware": fwn.rx.stats, "plant": pln.rx.stats},
+                                          {"firmware": fw_bus, "plant": pl_bus}),
+                "bus": {"frames_by_id": {f"0x{i:03X}": c for i, c in sorted(host.by_id.items())},
+                        "load_protocol": _protocol_load(fw.n_joints, bitrate),
+                        "load_measured": measured_load(host.by_dlc, sim_s, bitrate) if sim_s > 0 else 0.0},
+                "pacing": pacing_summary(pacer, ticks, floor),
+                "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
+                             "encoder_periods_missed": fwn.missed, "pwm_periods_missed": pln.missed,
+                             **fwn.clear_summary(),
+                             "status_frames": len(pln.status_log), "safe_state": fw.safe_state},
+            }
+            if junk is not None:
+                summary["frames"]["sent"]["junk"] = host.junk_sent
+            trace = _trace(fwn, pln, ticks, dt)
+            travel = trace.after_latch_travel() if trace is not None else None
+            if travel is not None:
+                summary["after_latch_travel_deg"] = [math.degrees(x) for x in travel]
+            return CanRun(summary, trace, pln.record_counts[:ticks].copy(), {"firmware": fwn, "plant": pln})
         finally:
-            pacer.stop()
-        for b in (fw_bus, pl_bus):
-            if isinstance(b, FaultyBus):
-                b.flush_held()
-        host.drain(ticks * dt, 0.0 if iface in IN_PROCESS_INTERFACES else 0.05)
-        host.close(stopped == "completed")
-        sim_s = ticks * dt
-        summary = {
-            "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
-            "joints": fw.n_joints, "ticks": ticks, "seconds": sim_s, "stop_reason": stopped,
-            "frames": _frames_summary({**fwn.sent, **pln.sent, "CLEAR_FAULT": host.clears_sent},
-                                      {"firmware": fwn.rx.stats, "plant": pln.rx.stats},
-                                      {"firmware": fw_bus, "plant": pl_bus}),
-            "bus": {"frames_by_id": {f"0x{i:03X}": c for i, c in sorted(host.by_id.items())},
-                    "load_protocol": _protocol_load(fw.n_joints, bitrate),
-                    "load_measured": measured_load(host.by_dlc, sim_s, bitrate) if sim_s > 0 else 0.0},
-            "pacing": pacing_summary(pacer, ticks, floor),
-            "watchdog": {"firmware_events": fwn.events, "plant_events": pln.events,
-                         "encoder_periods_missed": fwn.missed, "pwm_periods_missed": pln.missed,
-                         **fwn.clear_summary(),
-                         "status_frames": len(pln.status_log), "safe_state": fw.safe_state},
-        }
-        if junk is not None:
-            summary["frames"]["sent"]["junk"] = host.junk_sent
-        trace = _trace(fwn, pln, ticks, dt)
-        travel = trace.after_latch_travel() if trace is not None else None
-        if travel is not None:
-            summary["after_latch_travel_deg"] = [math.degrees(x) for x in travel]
-        return CanRun(summary, trace, pln.record_counts[:ticks].copy(), {"firmware": fwn, "plant": pln})
-    finally:
-        if host is not None:
-            host.close(False)  # idempotent; after a failure the frames up to it are in <stem>.partial<suffix>
-        for b in buses:
-            b.shutdown()
+            if host is not None:
+                # idempotent; after a failure the frames up to it are in <stem>.partial<suffix>
+                host.close(False)
+            for b in buses:
+                b.shutdown()
 
 
 def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
@@ -455,119 +457,121 @@ def run_node(role: str, fw: Firmware, gains: np.ndarray | None = None,
     peer = "plant" if role == "firmware" else "firmware"
     ss_bus, ss_sensor = np.random.SeedSequence(seed).spawn(2)
     now = [0.0]
-    raw = open_bus(iface, chan, bitrate)
-    outer = raw
-    writer = FrameLog(log) if log is not None else None
-    complete = False  # the log keeps its name only for a run that completed
-    try:
-        bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
-        outer = faulty = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
-        if writer is not None:
-            bus = outer = _LoggingBus(bus, writer, now)
-        pacer, floor = _pacer(mode == "realtime" and role == "plant", n, dt, overrun_budget, rt_priority,
-                              overrun_policy, host_floor_s)
-        stopped, ticks, lost = "completed", 0, None
-        if role == "plant":
-            sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
-            node = PlantNode(bus, plant_params, fw.tbprd, n_record=n, sensor_faults=sensors,
-                             cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), safe_state=fw.safe_state,
-                             board=fw.io.board)
-            if not node.await_peer(startup_timeout_s):
-                raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
-                                   f"within {startup_timeout_s} s")
-
-            # As a HIL plant simulator: a tick publishes the sample of its instant (the counts, prepared by
-            # the step before it), then, in the slack, the firmware's answer to it is taken and the plant
-            # steps through the period, so the next sample is ready at the next instant. In real time the
-            # answer may take until the pacer starts to spin for that instant (Realtime.slack); a late
-            # preparation delays the next tick (its lateness) and is counted (pacing.prepare_late). In
-            # lockstep the answer has the period's timeout; a given rx_timeout_s can only shorten the wait.
-            plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
-
-            node.prepare_sample(0)
-
-            def period(k: int) -> bool:
-                node.publish()
-                return False  # the answer comes in the slack
-
-            def prepare(k: int) -> bool:
-                now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
-                node.step(k, min(plant_wait, pacer.slack(k)))
-                if k + 1 < n:
-                    node.prepare_sample(k + 1)
-                now[0] = (k + 1) * dt
-                return node.heard
-        else:
-            node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
-            if not node.await_peer(startup_timeout_s):
-                raise TimeoutError(f"no frame from the plant node on {iface}:{chan} "
-                                   f"within {startup_timeout_s} s")
-            sync = mode == "lockstep"
-            fw_timeout = timeout if sync else 1.5 * dt
-
-            def period(k: int) -> bool:
-                node.step(k, fw_timeout, sync=sync)
-                return node.heard
-
-            def prepare(k: int) -> bool:
-                """Nothing to prepare: the firmware answers each period in its tick."""
-                return False
-        pacer.start()
-        heard = time.perf_counter()
+    with quiet_thread_pools(mode == "realtime"):  # as run_can
+        raw = open_bus(iface, chan, bitrate)
+        outer = raw
+        writer = FrameLog(log) if log is not None else None
+        complete = False  # the log keeps its name only for a run that completed
         try:
-            for k in range(n):
-                now[0] = k * dt
-                pacer.wait(k)
-                heard_in_tick = period(k)
-                in_time = pacer.done(k)
-                ticks = k + 1  # its sample is out (the firmware: its answer)
-                heard_in_slack = prepare(k)
-                pacer.prepared(k)
-                if heard_in_tick or heard_in_slack:
-                    heard = time.perf_counter()
-                silence = time.perf_counter() - heard
-                if silence > peer_timeout_s:
-                    stopped = "peer_lost"
-                    lost = {"silent_node": peer, "tick": k, "t_s": k * dt, "silence_s": silence,
-                            "peer_timeout_s": peer_timeout_s}
-                    ticks = node.enter_safe_state(k + 1)
-                    break
-                if not in_time:
-                    stopped = "overload"
-                    break
-        except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
-            stopped = "interrupted"
-            ticks = node.enter_safe_state(ticks)
+            bus = _wrap(raw, faults, windows, ss_bus, lambda: now[0])
+            outer = faulty = bus  # shut down instead of raw: a wrapper shuts its own bus down with it
+            if writer is not None:
+                bus = outer = _LoggingBus(bus, writer, now)
+            pacer, floor = _pacer(mode == "realtime" and role == "plant", n, dt, overrun_budget, rt_priority,
+                                  overrun_policy, host_floor_s)
+            stopped, ticks, lost = "completed", 0, None
+            if role == "plant":
+                sensors = SensorFaults(tuple(sensor_faults), seed=ss_sensor) if sensor_faults else None
+                node = PlantNode(bus, plant_params, fw.tbprd, n_record=n, sensor_faults=sensors,
+                                 cmd_timeout_ticks=_ticks(cmd_timeout_ms, dt), safe_state=fw.safe_state,
+                                 board=fw.io.board)
+                if not node.await_peer(startup_timeout_s):
+                    raise TimeoutError(f"no STATUS frame from the firmware node on {iface}:{chan} "
+                                       f"within {startup_timeout_s} s")
+
+                # As a HIL plant simulator: a tick publishes the sample of its instant (the counts, prepared
+                # by the step before it), then, in the slack, the firmware's answer to it is taken and the
+                # plant steps through the period, so the next sample is ready at the next instant. In real
+                # time the answer may take until the pacer starts to spin for that instant (Realtime.slack);
+                # a late preparation delays the next tick (its lateness) and is counted
+                # (pacing.prepare_late). In lockstep the answer has the period's timeout; a given
+                # rx_timeout_s can only shorten the wait.
+                plant_wait = timeout if mode == "lockstep" or rx_timeout_s is not None else math.inf
+
+                node.prepare_sample(0)
+
+                def period(k: int) -> bool:
+                    node.publish()
+                    return False  # the answer comes in the slack
+
+                def prepare(k: int) -> bool:
+                    now[0] = k * dt  # its frames are logged (and its faults serviced) at that period's time
+                    node.step(k, min(plant_wait, pacer.slack(k)))
+                    if k + 1 < n:
+                        node.prepare_sample(k + 1)
+                    now[0] = (k + 1) * dt
+                    return node.heard
+            else:
+                node = FirmwareNode(bus, fw, gains, n_record=n, dt=dt, link_speed=_link_speed(plant_params))
+                if not node.await_peer(startup_timeout_s):
+                    raise TimeoutError(f"no frame from the plant node on {iface}:{chan} "
+                                       f"within {startup_timeout_s} s")
+                sync = mode == "lockstep"
+                fw_timeout = timeout if sync else 1.5 * dt
+
+                def period(k: int) -> bool:
+                    node.step(k, fw_timeout, sync=sync)
+                    return node.heard
+
+                def prepare(k: int) -> bool:
+                    """Nothing to prepare: the firmware answers each period in its tick."""
+                    return False
+            pacer.start()
+            heard = time.perf_counter()
+            try:
+                for k in range(n):
+                    now[0] = k * dt
+                    pacer.wait(k)
+                    heard_in_tick = period(k)
+                    in_time = pacer.done(k)
+                    ticks = k + 1  # its sample is out (the firmware: its answer)
+                    heard_in_slack = prepare(k)
+                    pacer.prepared(k)
+                    if heard_in_tick or heard_in_slack:
+                        heard = time.perf_counter()
+                    silence = time.perf_counter() - heard
+                    if silence > peer_timeout_s:
+                        stopped = "peer_lost"
+                        lost = {"silent_node": peer, "tick": k, "t_s": k * dt, "silence_s": silence,
+                                "peer_timeout_s": peer_timeout_s}
+                        ticks = node.enter_safe_state(k + 1)
+                        break
+                    if not in_time:
+                        stopped = "overload"
+                        break
+            except KeyboardInterrupt:  # Ctrl-C: leave the drive in the safe state, report the run so far
+                stopped = "interrupted"
+                ticks = node.enter_safe_state(ticks)
+            finally:
+                pacer.stop()
+            complete = stopped == "completed"
+            if isinstance(faulty, FaultyBus):  # under the frame log's wrapper, when there is one
+                faulty.flush_held()
+            summary = {
+                "role": role,
+                "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
+                "joints": fw.n_joints, "ticks": ticks, "seconds": ticks * dt, "stop_reason": stopped,
+                "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: faulty}),
+                "bus": {"load_protocol": _protocol_load(fw.n_joints, bitrate)},
+                "pacing": pacing_summary(pacer, ticks, floor),
+                "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},
+            }
+            if lost is not None:
+                summary["peer_lost"] = lost
+            if role == "plant":
+                nan = np.full((ticks, fw.n_joints), np.nan)
+                trace = Trace(t=np.arange(ticks) * dt, q_des=nan, q_true=node.record_q[:ticks].copy(),
+                              q_meas=nan.copy(), volts=nan.copy(), fault=np.zeros(ticks, np.int64))
+                summary["watchdog"].update({"status_frames": len(node.status_log),
+                                            "pwm_periods_missed": node.missed})
+                return CanRun(summary, trace, node.record_counts[:ticks].copy())
+            summary["watchdog"].update({"encoder_periods_missed": node.missed, **node.clear_summary()})
+            return CanRun(summary, None, None, {"dbg": node.record_dbg[:ticks].copy(),
+                                                "pwm": node.record_pwm[:ticks].copy()})
         finally:
-            pacer.stop()
-        complete = stopped == "completed"
-        if isinstance(faulty, FaultyBus):  # under the frame log's wrapper, when there is one
-            faulty.flush_held()
-        summary = {
-            "role": role,
-            "transport": {"interface": iface, "channel": chan, "bitrate": bitrate, "mode": mode},
-            "joints": fw.n_joints, "ticks": ticks, "seconds": ticks * dt, "stop_reason": stopped,
-            "frames": _frames_summary(node.sent, {role: node.rx.stats}, {role: faulty}),
-            "bus": {"load_protocol": _protocol_load(fw.n_joints, bitrate)},
-            "pacing": pacing_summary(pacer, ticks, floor),
-            "watchdog": {f"{role}_events": node.events, "safe_state": fw.safe_state},
-        }
-        if lost is not None:
-            summary["peer_lost"] = lost
-        if role == "plant":
-            nan = np.full((ticks, fw.n_joints), np.nan)
-            trace = Trace(t=np.arange(ticks) * dt, q_des=nan, q_true=node.record_q[:ticks].copy(),
-                          q_meas=nan.copy(), volts=nan.copy(), fault=np.zeros(ticks, np.int64))
-            summary["watchdog"].update({"status_frames": len(node.status_log),
-                                        "pwm_periods_missed": node.missed})
-            return CanRun(summary, trace, node.record_counts[:ticks].copy())
-        summary["watchdog"].update({"encoder_periods_missed": node.missed, **node.clear_summary()})
-        return CanRun(summary, None, None, {"dbg": node.record_dbg[:ticks].copy(),
-                                            "pwm": node.record_pwm[:ticks].copy()})
-    finally:
-        if writer is not None:
-            writer.close(complete)
-        outer.shutdown()
+            if writer is not None:
+                writer.close(complete)
+            outer.shutdown()
 
 
 def stop_message(summary: Mapping[str, object]) -> str | None:

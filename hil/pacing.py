@@ -61,16 +61,22 @@ preempted for whole time slices (and under ``SCHED_FIFO`` the kernel's RT bandwi
 The switch interval, CPU affinity and timer slack are left alone: the loop runs in a single Python
 thread (the switch interval never applies), and neither pinning nor a 1 ns timer slack moved the floor
 beyond its run-to-run spread. ``SCHED_FIFO`` (``rt_priority``, when
-permitted) is the one host setting that does.
+permitted) is the one host setting that does. A real-time run (:func:`hil.canrun.run_can`,
+:func:`hil.canrun.run_node`, the CLI's ``--mode realtime``) keeps the process's BLAS thread pools at one
+thread (:func:`quiet_thread_pools`): otherwise the worker threads of numpy's and scipy's
+OpenBLAS busy-wait for about 0.1 s after each call of the set-up, as the clock starts.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import numbers
 import os
+import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -87,6 +93,79 @@ A longer spin catches more of the sleep's wake-up overshoot (better on a quiet h
 CPU, which keeps the scheduler's wake-up preference (better on a loaded one). Compare values on a given host
 with ``benchmarks/realtime_pacing.py --spin-study``.
 """
+
+
+@contextlib.contextmanager
+def quiet_thread_pools(active: bool = True) -> Iterator[None]:
+    """Limit this process's BLAS thread pools to one thread for the block (``threadpoolctl``).
+
+    Why: numpy and scipy each bundle an OpenBLAS whose worker threads (one per further core) busy-wait for
+    about 0.1 s after every multi-threaded call before they sleep. A real-time node builds its plant (the
+    zero-order-hold discretisation) and its firmware just before its clock starts, so on a 2-core host four
+    spinning workers took the cores from the node's thread and from its peer's for the first tens of
+    periods: in two processes, most of the loop's overruns beyond the floor came in its first 50 ms
+    (``benchmarks/realtime_pacing.py --two-process``, README). The loop's matrices are a few joints in size:
+    one thread costs them nothing. The pools' sizes are restored on exit. OpenMP pools (numba's parallel
+    layer) are left alone: the loop runs no parallel region, and their limits are per thread.
+
+    The limit is shared by the blocks that overlap (the two nodes of a run in two threads of one process):
+    the first to enter sets it, the last to leave restores the pools as they were, whatever order they leave
+    in, and whichever threads those are (it overrides a limit another thread holds, for the block).
+
+    Parameters
+    ----------
+    active : bool
+        False: do nothing (a lockstep run keeps the pools as they are).
+    """
+    if not active:
+        yield
+        return
+    _POOLS.enter()
+    try:
+        yield
+    finally:
+        _POOLS.leave()
+
+
+class _SharedPoolLimit:
+    """The one-thread limit of :func:`quiet_thread_pools`, counted over the blocks that hold it."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._holders = 0
+        self._limit = None
+
+    def enter(self) -> None:
+        from threadpoolctl import threadpool_limits  # only a real-time run needs it loaded
+
+        with self._lock:
+            if self._holders == 0:
+                _release_pool_control()
+                self._limit = threadpool_limits(limits=1, user_api="blas")
+            self._holders += 1
+
+    def leave(self) -> None:
+        with self._lock:
+            self._holders -= 1
+            if self._holders == 0:
+                _release_pool_control()
+                self._limit.restore_original_limits()
+                _release_pool_control()
+                self._limit = None
+
+
+def _release_pool_control() -> None:
+    """Let this thread set the pools: threadpoolctl (3.8) lets only the thread that set a process-wide
+    OpenBLAS pool last set it again, and silently ignores the others."""
+    from threadpoolctl import ThreadpoolController
+
+    for lib in ThreadpoolController().lib_controllers:
+        release = getattr(lib, "clear_controlling_thread", None)  # absent before threadpoolctl 3.8
+        if release is not None:
+            release(force=True)
+
+
+_POOLS = _SharedPoolLimit()
 
 
 class Lockstep:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -252,3 +252,109 @@ def test_the_default_overrun_budget_allows_for_the_host_floor() -> None:
     assert _budget(None, 28_000, {"overrun_fraction": 0.0}) == 28
     assert _budget(None, 28_000, {"overrun_fraction": 0.005}) == 280  # twice the host's own 0.5 %
     assert _budget(7, 28_000, {"overrun_fraction": 0.005}) == 7  # a given budget is kept
+
+
+def _pool_sizes() -> set[int]:
+    """The thread counts of this process's BLAS pools (numpy's OpenBLAS at least)."""
+    from threadpoolctl import threadpool_info
+
+    sizes = {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+    assert sizes, "threadpoolctl found no BLAS thread pool: numpy's should be one"
+    return sizes
+
+
+@pytest.fixture
+def two_thread_pools() -> Iterator[None]:
+    """Every BLAS pool at two threads, as on the 2-core hosts where the spinning workers were found."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert _pool_sizes() == {2}
+        yield
+
+
+def test_quiet_thread_pools_hold_one_thread_until_the_last_overlapping_block_leaves(
+        two_thread_pools: None) -> None:
+    with pacing.quiet_thread_pools(False):
+        assert _pool_sizes() == {2}
+    first, second = pacing.quiet_thread_pools(), pacing.quiet_thread_pools()
+    first.__enter__()
+    second.__enter__()
+    assert _pool_sizes() == {1}
+    first.__exit__(None, None, None)  # the two nodes of a run in two threads: the first leaves early
+    assert _pool_sizes() == {1}
+    second.__exit__(None, None, None)
+    assert _pool_sizes() == {2}
+
+
+@pytest.fixture
+def pools_seen(monkeypatch: pytest.MonkeyPatch) -> dict[str, set[int]]:
+    """The pool sizes when a node's plant is built (its discretisation: the set-up's BLAS calls) and when a
+    real-time clock starts."""
+    from hil import canrun, nodes
+
+    seen: dict[str, set[int]] = {}
+    build = nodes.loop_plant
+
+    def recording_build(*args: object, **kwargs: object) -> object:
+        seen["plant built"] = _pool_sizes()
+        return build(*args, **kwargs)
+
+    class RecordingRealtime(Realtime):
+        def start(self) -> None:
+            seen["clock started"] = _pool_sizes()
+            super().start()
+
+    monkeypatch.setattr(nodes, "loop_plant", recording_build)
+    monkeypatch.setattr(canrun, "Realtime", RecordingRealtime)
+    return seen
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_real_time_run_builds_and_paces_its_nodes_on_one_thread_pools(
+        two_thread_pools: None, pools_seen: dict[str, set[int]], mode: str) -> None:
+    """Set-up and loop with one-thread pools in real time (so no BLAS worker spins as the clock starts), the
+    pools restored after the run; a lockstep run leaves them alone."""
+    from firmware.registry import make_firmware
+    from hil.canrun import run_can
+
+    res = run_can(make_firmware("pid", "fixed"), seconds=0.05, mode=mode, interface="inproc",
+                  channel="quiet-pools", host_floor_s=0, overrun_budget=10**6)
+    assert res.summary["stop_reason"] == "completed"
+    expected = {"plant built": {1}, "clock started": {1}} if mode == "realtime" else {"plant built": {2}}
+    assert pools_seen == expected
+    assert _pool_sizes() == {2}
+
+
+def test_one_node_per_thread_real_time_nodes_share_the_limit(
+        two_thread_pools: None, pools_seen: dict[str, set[int]], in_two_threads: Callable) -> None:
+    from firmware.registry import make_firmware
+    from hil.canrun import run_node
+
+    fw = make_firmware("pid", "fixed")
+    out = in_two_threads(lambda role: run_node(role, fw, seconds=0.05, mode="realtime", interface="virtual",
+                                               channel="quiet-pools-nodes", peer_timeout_s=5.0,
+                                               overrun_budget=10**6, host_floor_s=0))
+    assert out["plant"].summary["stop_reason"] == "completed"
+    assert pools_seen == {"plant built": {1}, "clock started": {1}}
+    assert _pool_sizes() == {2}  # restored once both nodes left, whichever left first
+
+
+def test_the_real_time_cli_builds_its_firmware_on_one_thread_pools(
+        two_thread_pools: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    from dsptwin import cli
+
+    seen = []
+    build = cli._firmware
+
+    def recording_firmware(*args: object) -> object:
+        seen.append(_pool_sizes())
+        return build(*args)
+
+    monkeypatch.setattr(cli, "_firmware", recording_firmware)
+    assert cli.main(["hil", "--mode", "realtime", "--seconds", "0.05", "--host-floor", "0",
+                     "--overrun-budget", "1000", "--json"]) == 0
+    assert cli.main(["hil", "--seconds", "0.05", "--json"]) == 0
+    capsys.readouterr()
+    assert seen == [{1}, {2}]
+    assert _pool_sizes() == {2}
