@@ -482,6 +482,8 @@ def _quiet_in_realtime(command: Callable[[argparse.Namespace], int]) -> Callable
     firmware and the plant makes the BLAS calls whose workers would spin as the clock starts (hil.pacing)."""
     @functools.wraps(command)
     def run(a: argparse.Namespace) -> int:
+        import hil.canrun  # noqa: F401  (loads scipy's OpenBLAS now, so that the limit covers it too)
+
         with quiet_thread_pools(a.mode == "realtime"):
             return command(a)
 

@@ -521,6 +521,7 @@ class PlantNode:
         self.sent = dict.fromkeys(_names(enc), 0)
         self._enc_names = _names(enc)
         self._sample: list[can.Message | None] = [None] * len(enc)  # the next period's (prepare_sample)
+        self._prepared = False
         self.events: list[dict] = []
         self.status_log: list[tuple[int, int, int, int]] = []  # (tick, state, fault_flags, overruns)
         self.record_q = np.zeros((n_record, n), np.float64)
@@ -587,13 +588,19 @@ class PlantNode:
         c = self.counts if self.sensor_faults is None else self.sensor_faults.apply(k * self.dt, self.counts)
         for i, (codec, joints) in enumerate(self._tx_enc):
             self._sample[i] = codec.encode(counter=k, **{name: to_s24(c[j]) for j, name in joints})
+        self._prepared = True
         if k < self.record_q.shape[0]:
             self.record_q[k] = self.state[:self.n_joints]  # both plants keep the link angles first
             self.record_counts[k] = self.counts
 
     def publish(self) -> None:
         """Send the ENCODER frames :meth:`prepare_sample` encoded: at the period's instant only the bus
-        writes are left (as a HIL simulator writes the outputs its last step computed)."""
+        writes are left (as a HIL simulator writes the outputs its last step computed). Each prepared sample
+        is published once."""
+        if not self._prepared:
+            raise RuntimeError("PlantNode.publish: no sample prepared since the last one was published "
+                               "(call prepare_sample(k) after the plant step of period k - 1)")
+        self._prepared = False
         for name, msg in zip(self._enc_names, self._sample, strict=True):
             self.bus.send(msg)
             self.sent[name] += 1

@@ -99,18 +99,21 @@ with ``benchmarks/realtime_pacing.py --spin-study``.
 def quiet_thread_pools(active: bool = True) -> Iterator[None]:
     """Limit this process's BLAS thread pools to one thread for the block (``threadpoolctl``).
 
-    Why: numpy and scipy each bundle an OpenBLAS whose worker threads (one per further core) busy-wait for
-    about 0.1 s after every multi-threaded call before they sleep. A real-time node builds its plant (the
-    zero-order-hold discretisation) and its firmware just before its clock starts, so on a 2-core host four
-    spinning workers took the cores from the node's thread and from its peer's for the first tens of
-    periods: in two processes, most of the loop's overruns beyond the floor came in its first 50 ms
-    (``benchmarks/realtime_pacing.py --two-process``, README). The loop's matrices are a few joints in size:
-    one thread costs them nothing. The pools' sizes are restored on exit. OpenMP pools (numba's parallel
-    layer) are left alone: the loop runs no parallel region, and their limits are per thread.
+    Why: numpy and scipy each bundle an OpenBLAS with a worker thread per further core, and a worker
+    busy-waits before it sleeps. On this 2-core host each worker ran about 0.1 s of CPU right after a node's
+    firmware was built (``/proc/<pid>/task``), and a fresh node builds its firmware and its plant just before
+    its clock starts: in two processes, 10 of 13 loop overruns came in the first 500 periods, 2 of 10 with
+    the pools at one thread, and the overrun ratio to the floor went from 3.58 to 0.92 (README,
+    ``benchmarks/realtime_pacing.py --two-process``). The loop's matrices are a few joints in size: one
+    thread costs them nothing. OpenMP pools (numba's parallel layer) are left alone: the loop runs no
+    parallel region.
 
-    The limit is shared by the blocks that overlap (the two nodes of a run in two threads of one process):
-    the first to enter sets it, the last to leave restores the pools as they were, whatever order they leave
-    in, and whichever threads those are (it overrides a limit another thread holds, for the block).
+    The blocks that overlap (the two nodes of a run in two threads of one process, a run inside a CLI
+    command) share one limit: every entry also limits the pools loaded since the last one (a command's
+    imports load scipy's), and the last block to leave restores every pool it limited to its size before,
+    whatever order the blocks leave in and from whichever thread. A limit that another thread sets on a pool
+    while a block holds it is not kept. Pools that limit per thread (an OpenBLAS built on OpenMP) are
+    limited in the entering threads only.
 
     Parameters
     ----------
@@ -133,33 +136,36 @@ class _SharedPoolLimit:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._holders = 0
-        self._limit = None
+        self._before: dict[str, tuple[object, int]] = {}  # library path -> (its controller, its size before)
 
     def enter(self) -> None:
-        from threadpoolctl import threadpool_limits  # only a real-time run needs it loaded
+        from threadpoolctl import ThreadpoolController  # only a real-time run needs it loaded
 
         with self._lock:
-            if self._holders == 0:
-                _release_pool_control()
-                self._limit = threadpool_limits(limits=1, user_api="blas")
             self._holders += 1
+            pools = ThreadpoolController().select(user_api="blas").lib_controllers
+            _release_pool_control(pools)
+            for lib in pools:
+                if lib.filepath not in self._before:
+                    self._before[lib.filepath] = (lib, lib.num_threads)
+                    lib.set_num_threads(1)
 
     def leave(self) -> None:
         with self._lock:
             self._holders -= 1
             if self._holders == 0:
-                _release_pool_control()
-                self._limit.restore_original_limits()
-                _release_pool_control()
-                self._limit = None
+                pools = [lib for lib, _ in self._before.values()]
+                _release_pool_control(pools)
+                for lib, size in self._before.values():
+                    lib.set_num_threads(size)
+                _release_pool_control(pools)
+                self._before.clear()
 
 
-def _release_pool_control() -> None:
-    """Let this thread set the pools: threadpoolctl (3.8) lets only the thread that set a process-wide
-    OpenBLAS pool last set it again, and silently ignores the others."""
-    from threadpoolctl import ThreadpoolController
-
-    for lib in ThreadpoolController().lib_controllers:
+def _release_pool_control(pools: list) -> None:
+    """Let this thread set the pools: threadpoolctl (3.8) lets only the first thread that sets a
+    process-wide OpenBLAS pool set it again until it is released, and silently ignores the others."""
+    for lib in pools:
         release = getattr(lib, "clear_controlling_thread", None)  # absent before threadpoolctl 3.8
         if release is not None:
             release(force=True)

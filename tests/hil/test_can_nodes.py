@@ -54,6 +54,25 @@ def test_pwm_compare_out_of_range_keeps_the_periods_slot(buses) -> None:
     assert st_pwm["compare"] == 1 and st_pwm["ok"] == 1 and st_pwm["repeated"] == 0 and st_pwm["range"] == 0
 
 
+def test_the_plant_publishes_each_prepared_sample_once(buses) -> None:
+    """The tick only sends what the preparation encoded: the counts of period k, with counter k."""
+    node_bus, peer = buses
+    pln = PlantNode(node_bus, PlantParams.default(), tbprd=TBPRD, n_record=4)
+    with pytest.raises(RuntimeError, match="no sample prepared"):
+        pln.publish()
+    pln.counts[:] = (5, -7)
+    pln.prepare_sample(3)
+    pln.counts[:] = (0, 0)  # a step after the preparation does not change what goes out
+    pln.publish()
+    got = peer.recv(1.0)
+    assert got is not None
+    values = load_database().get_message_by_name("ENCODER").decode(got.data, scaling=False)
+    assert (values["Counter"], values["Count1"], values["Count2"]) == (3, 5, -7)
+    assert pln.sent["ENCODER"] == 1 and list(pln.record_counts[3]) == [5, -7]
+    with pytest.raises(RuntimeError, match="no sample prepared"):
+        pln.publish()
+
+
 def test_clear_fault_with_a_wrong_key_keeps_the_slot(fw, buses) -> None:
     node_bus, peer = buses
     fwn = FirmwareNode(node_bus, fw)

@@ -7,9 +7,15 @@ facts with wide margins, so that a stalling 2-core VM cannot make them fail.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+import textwrap
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -340,21 +346,72 @@ def test_one_node_per_thread_real_time_nodes_share_the_limit(
     assert _pool_sizes() == {2}  # restored once both nodes left, whichever left first
 
 
-def test_the_real_time_cli_builds_its_firmware_on_one_thread_pools(
-        two_thread_pools: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+def _in_a_fresh_process(script: str, tmp_path: Path) -> dict:
+    """Run ``script`` in a new interpreter (only what it imports is loaded) from the project root; the JSON
+    it writes to the file named by ``sys.argv[1]``."""
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "probe.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script), str(out)], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(out.read_text())
+
+
+BLAS_SIZES = """
+    def blas_sizes():
+        from threadpoolctl import threadpool_info
+
+        return {p["filepath"]: p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+"""
+
+
+def test_a_pool_loaded_inside_a_block_is_limited_by_the_next_entry(tmp_path: Path) -> None:
+    """A CLI command enters the limit, then its imports load scipy's OpenBLAS: the run's own (nested) entry
+    limits that pool too, and the last block to leave restores both."""
+    seen = _in_a_fresh_process(BLAS_SIZES + """
+    import json, sys
+    import numpy
+    from hil.pacing import quiet_thread_pools
+
+    seen = {"before": blas_sizes()}
+    with quiet_thread_pools():
+        import scipy.linalg  # a pool loaded inside the block
+        seen["loaded"] = blas_sizes()
+        with quiet_thread_pools():
+            seen["nested"] = blas_sizes()
+    seen["after"] = blas_sizes()
+    json.dump(seen, open(sys.argv[1], "w"))
+    """, tmp_path)
+    (numpy_pool,) = seen["before"]
+    scipy_pool = (set(seen["loaded"]) - {numpy_pool}).pop()
+    assert seen["loaded"][numpy_pool] == 1 and seen["loaded"][scipy_pool] > 1  # a 2-core host: 2 threads
+    assert set(seen["nested"].values()) == {1}
+    assert seen["after"] == {numpy_pool: seen["before"][numpy_pool], scipy_pool: seen["loaded"][scipy_pool]}
+
+
+def test_the_real_time_cli_builds_its_firmware_on_one_thread_pools(tmp_path: Path) -> None:
+    """From the command line (a fresh process: scipy is not loaded when the command starts), numpy's and
+    scipy's pools are both at one thread when the firmware is built; a lockstep run leaves them alone."""
+    seen = _in_a_fresh_process(BLAS_SIZES + """
+    import contextlib, io, json, sys
     from dsptwin import cli
 
     seen = []
     build = cli._firmware
 
-    def recording_firmware(*args: object) -> object:
-        seen.append(_pool_sizes())
+    def recording_firmware(*args):
+        seen.append(blas_sizes())
         return build(*args)
 
-    monkeypatch.setattr(cli, "_firmware", recording_firmware)
-    assert cli.main(["hil", "--mode", "realtime", "--seconds", "0.05", "--host-floor", "0",
-                     "--overrun-budget", "1000", "--json"]) == 0
-    assert cli.main(["hil", "--seconds", "0.05", "--json"]) == 0
-    capsys.readouterr()
-    assert seen == [{1}, {2}]
-    assert _pool_sizes() == {2}
+    cli._firmware = recording_firmware
+    with contextlib.redirect_stdout(io.StringIO()):
+        codes = [cli.main(["hil", "--mode", "realtime", "--seconds", "0.05", "--host-floor", "0",
+                           "--overrun-budget", "1000", "--json"]),
+                 cli.main(["hil", "--seconds", "0.05", "--json"])]
+    json.dump({"codes": codes, "seen": seen}, open(sys.argv[1], "w"))
+    """, tmp_path)
+    assert seen["codes"] == [0, 0]
+    realtime, lockstep = seen["seen"]
+    assert len(realtime) >= 2 and set(realtime.values()) == {1}  # numpy's and scipy's OpenBLAS
+    assert min(lockstep.values()) > 1  # as the host set them (2 on a 2-core host)
