@@ -406,6 +406,10 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
                   f"({100 * overruns / ticks:5.3f} %), p99 lateness "
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
+        late_start = sum(s["overruns_late_start"] for s in lp)
+        in_work = sum(s["overruns"] for s in lp) - late_start
+        print(f"  {policy:<9} loop  overruns that started a period late (the floor's only kind) "
+              f"{late_start}, that a stall hit in the tick's work {in_work}")
         late, missed = sum(s["prepare_late"] for s in lp), sum(s["missed_periods"] for s in lp)
         print(f"  {policy:<9} loop  preparations past the next deadline {late}; missed periods {missed}"
               + (f"; periods on a held command (a firmware answer too late) {sum(s['held'] for s in lp)}"

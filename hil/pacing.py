@@ -17,7 +17,8 @@ pacer with no work):
 - end of tick ``k``: ``e_k``, the clock reading in :meth:`Realtime.done`; its work time is ``e_k - s_k``;
 - overrun: tick ``k`` overruns when ``e_k > d_k + period``, i.e. it did not finish inside its own period
   slot (under ``catch-up`` the slot ends at the next tick's deadline). With no work, an overrun is a tick
-  that started more than one period late.
+  that started more than one period late (``overruns_late_start`` counts those among a loop's overruns;
+  the others overran in their work, which the floor has not got).
 - preparation (a node that publishes at the deadline and prepares the next publication in the slack, as a
   HIL plant simulator does: :meth:`Realtime.slack`, :meth:`Realtime.prepared`): its time, from ``e_k`` to
   the end of the preparation, and whether it ended after the next tick's deadline ``d_{k+1}`` (after a
@@ -378,7 +379,8 @@ class Realtime(Lockstep):
             gc.enable()
 
     def summary(self, ticks: int) -> dict:
-        """Lateness and work p50/p99/max (microseconds), overruns, missed periods, policy and skipped periods.
+        """Lateness and work p50/p99/max (microseconds), overruns (and those that started a period late),
+        missed periods, policy and skipped periods.
 
         Also whether the overload handler stopped the run and which scheduler ran it, and, for a node that
         prepared in the slack, ``prepare_p50_us``, ``prepare_p99_us``, ``prepare_max_us`` and
@@ -393,6 +395,7 @@ class Realtime(Lockstep):
             "lateness_max_us": float(lat.max()) * 1e6 if lat.size else 0.0,
             "overruns": self.overruns,
             "overrun_fraction": self.overruns / max(1, self.ticks),
+            "overruns_late_start": int(np.count_nonzero(lat > self.period)),
             "missed_periods": self.overruns + self.missed,
             "missed_fraction": (self.overruns + self.missed) / max(1, self.ticks),
             "overrun_budget": self.budget,

@@ -78,10 +78,12 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
         assert late[11:16] == pytest.approx([4.5, 3.5, 2.5, 1.5, 0.5], abs=1e-4)
         assert np.all(late[16:] < 1e-3)
         assert p.overruns == 5 and p.skipped_periods == 0  # ticks 10..14 end past their slot
+        late_start = 4  # ticks 11..14; tick 10 overran in its work
     else:  # one late tick, then the next boundary of the same grid
         assert late[11] == pytest.approx(4.5, abs=1e-4)
         assert np.all(late[12:] < 1e-3)
         assert p.overruns == 2 and p.skipped_periods == 4  # tick 10 (its work) and tick 11 (its start)
+        late_start = 1
         deadline_12 = p.t0 + (12 + p.skipped_periods) * p.period
         start_11 = p.t0 + 11 * p.period + p.lateness[11]
         assert 0 < deadline_12 - start_11 <= p.period
@@ -89,6 +91,7 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
     assert OLD_KEYS | {"overrun_policy", "skipped_periods"} <= set(s)
     assert s["overrun_policy"] == policy and s["skipped_periods"] == p.skipped_periods
     assert s["lateness_max_us"] == pytest.approx(4500, abs=0.1)
+    assert s["overruns_late_start"] == late_start
 
 
 def _run_prepared(pacer: Realtime, clock: FakeClock, n: int, work: Callable[[int], float],
