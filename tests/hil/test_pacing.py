@@ -1,4 +1,4 @@
-"""Real-time pacing: the overrun policies, the host floor and argument checks.
+"""Real-time pacing: the overrun policies, the host floor, argument checks and the BLAS thread-pool limit.
 
 The exact figures come from a fake clock (``hil.pacing.time`` replaced: sleeping advances it exactly, every
 reading advances it by 1 ns); the tests on the real clock inject a 20 ms stall and assert only structural
