@@ -406,10 +406,11 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
                   f"({100 * overruns / ticks:5.3f} %), p99 lateness "
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
-        late_start = sum(s["overruns_late_start"] for s in lp)
-        in_work = sum(s["overruns"] for s in lp) - late_start
-        print(f"  {policy:<9} loop  overruns that started a period late (the floor's only kind) "
-              f"{late_start}, that a stall hit in the tick's work {in_work}")
+        in_wait = [sum(s["overruns_in_wait"] for s in group) for group in (fl, lp)]
+        print(f"  {policy:<9} overruns of a stall in the pacer's wait: floor {in_wait[0]} "
+              f"({100 * in_wait[0] / sum(s['ticks'] for s in fl):5.3f} %), loop {in_wait[1]} "
+              f"({100 * in_wait[1] / sum(s['ticks'] for s in lp):5.3f} %); the loop's others (a stall in "
+              f"its work or preparation, or their knock-on) {sum(s['overruns'] for s in lp) - in_wait[1]}")
         late, missed = sum(s["prepare_late"] for s in lp), sum(s["missed_periods"] for s in lp)
         print(f"  {policy:<9} loop  preparations past the next deadline {late}; missed periods {missed}"
               + (f"; periods on a held command (a firmware answer too late) {sum(s['held'] for s in lp)}"

@@ -554,7 +554,7 @@ def _print_can_summary(s: dict[str, Any]) -> None:
         print(f"  {'lateness':<20} p50 {pacing['lateness_p50_us']:.0f} us, "
               f"p99 {pacing['lateness_p99_us']:.0f} us, max {pacing['lateness_max_us']:.0f} us, "
               f"overruns {pacing['overruns']} ({100 * pacing['overrun_fraction']:.2f} %; "
-              f"{pacing['overruns_late_start']} started a period late), "
+              f"{pacing['overruns_in_wait']} of a stall in the wait), "
               f"{pacing['overrun_policy']} policy, {pacing['rt_scheduler']} scheduler")
         print(f"  {'tick work':<20} p50 {pacing['work_p50_us']:.0f} us, p99 {pacing['work_p99_us']:.0f} us"
               + (f"; the plant's preparation in the slack: p50 {pacing['prepare_p50_us']:.0f} us, p99 "

@@ -17,8 +17,10 @@ pacer with no work):
 - end of tick ``k``: ``e_k``, the clock reading in :meth:`Realtime.done`; its work time is ``e_k - s_k``;
 - overrun: tick ``k`` overruns when ``e_k > d_k + period``, i.e. it did not finish inside its own period
   slot (under ``catch-up`` the slot ends at the next tick's deadline). With no work, an overrun is a tick
-  that started more than one period late (``overruns_late_start`` counts those among a loop's overruns;
-  the others overran in their work, which the floor has not got).
+  that started more than one period late. ``overruns_in_wait`` counts the overruns whose tick the pacer
+  began to wait for before its deadline and that still started more than a period late: a stall while the
+  pacer slept or spun, the floor's kind. The others overran in their own work, or were held past their slot
+  by the tick or the preparation before them (a knock-on of a stall there, or a catch-up burst).
 - preparation (a node that publishes at the deadline and prepares the next publication in the slack, as a
   HIL plant simulator does: :meth:`Realtime.slack`, :meth:`Realtime.prepared`): its time, from ``e_k`` to
   the end of the preparation, and whether it ended after the next tick's deadline ``d_{k+1}`` (after a
@@ -102,19 +104,20 @@ def quiet_thread_pools(active: bool = True) -> Iterator[None]:
 
     Why: numpy and scipy each bundle an OpenBLAS with a worker thread per further core, and a worker
     busy-waits before it sleeps. On this 2-core host each worker ran about 0.1 s of CPU right after a node's
-    firmware was built (``/proc/<pid>/task``), and a fresh node builds its firmware and its plant just before
-    its clock starts: in two processes, 10 of 13 loop overruns came in the first 500 periods, 2 of 10 with
-    the pools at one thread, and the overrun ratio to the floor went from 3.58 to 0.92 (README,
-    ``benchmarks/realtime_pacing.py --two-process``). The loop's matrices are a few joints in size: one
-    thread costs them nothing. OpenMP pools (numba's parallel layer) are left alone: the loop runs no
-    parallel region.
+    firmware was built (its ``/proc/<pid>/task/*/stat`` times), and a fresh node builds its firmware and its
+    plant just before its clock starts. In a diagnostic run of two processes (README), 10 of 13 loop
+    overruns came in the first 500 periods, and 2 of 10 with ``OPENBLAS_NUM_THREADS=1``; with this limit
+    (and the plant's sample encoded outside its tick, the same round) the two-process overrun ratio to the
+    floor went from 3.58 to 1.10 (``benchmarks/realtime_pacing.py --two-process``, README). The loop's
+    matrices are a few joints in size: one thread costs them nothing. OpenMP pools (numba's parallel
+    layer) are left alone: the loop runs no parallel region.
 
     The blocks that overlap (the two nodes of a run in two threads of one process, a run inside a CLI
     command) share one limit: every entry also limits the pools loaded since the last one (a command's
     imports load scipy's), and the last block to leave restores every pool it limited to its size before,
     whatever order the blocks leave in and from whichever thread. A limit that another thread sets on a pool
-    while a block holds it is not kept. Pools that limit per thread (an OpenBLAS built on OpenMP) are
-    limited in the entering threads only.
+    while a block holds it is not kept. A pool that limits per thread (an OpenBLAS built on OpenMP) is
+    limited in the first thread that enters after it was loaded only.
 
     Parameters
     ----------
@@ -143,24 +146,27 @@ class _SharedPoolLimit:
         from threadpoolctl import ThreadpoolController  # only a real-time run needs it loaded
 
         with self._lock:
-            self._holders += 1
             pools = ThreadpoolController().select(user_api="blas").lib_controllers
             _release_pool_control(pools)
             for lib in pools:
                 if lib.filepath not in self._before:
-                    self._before[lib.filepath] = (lib, lib.num_threads)
+                    self._before[lib.filepath] = (lib, lib.num_threads)  # saved before it is changed
                     lib.set_num_threads(1)
+            self._holders += 1  # once in force: a failed entry holds no count (a later leave restores)
 
     def leave(self) -> None:
         with self._lock:
             self._holders -= 1
             if self._holders == 0:
-                pools = [lib for lib, _ in self._before.values()]
+                before, self._before = self._before, {}  # a failed restore leaves nothing marked limited
+                pools = [lib for lib, _ in before.values()]
                 _release_pool_control(pools)
-                for lib, size in self._before.values():
-                    lib.set_num_threads(size)
-                _release_pool_control(pools)
-                self._before.clear()
+                try:
+                    for lib, size in before.values():
+                        if size is not None:
+                            lib.set_num_threads(size)
+                finally:
+                    _release_pool_control(pools)
 
 
 def _release_pool_control(pools: list) -> None:
@@ -255,6 +261,8 @@ class Realtime(Lockstep):
         :attr:`overruns`: the missed periods, ``missed_periods`` in the summary).
     overruns : int
         Ticks that did not finish inside their period slot.
+    overruns_in_wait : int
+        Of those, the ticks waited for in time that still started more than a period late (module docstring).
     skipped_periods : int
         Period boundaries skipped by re-anchoring (``skip`` only).
     """
@@ -290,7 +298,8 @@ class Realtime(Lockstep):
         self._end = self._next = 0.0
         self._overran = False
         self.missed = 0
-        self.overruns = 0
+        self.overruns = self.overruns_in_wait = 0
+        self._waited = False
         self.skipped_periods = 0
         self.ticks = 0
         self.stopped_by_overload = False
@@ -303,6 +312,7 @@ class Realtime(Lockstep):
         self.work.fill(0.0)
         self.prepare.fill(0.0)
         self.overruns = self.skipped_periods = self.ticks = self.prepare_late = self._prepared = 0
+        self.overruns_in_wait = 0
         self.missed = 0
         self.stopped_by_overload = False
         self._gc = gc.isenabled()
@@ -324,6 +334,7 @@ class Realtime(Lockstep):
         deadline = self.t0 + (k + self.skipped_periods) * period
         clock = time.perf_counter
         now = clock()
+        self._waited = now < deadline  # the tick before (and its preparation) ended in time
         if deadline - now > self.spin:
             time.sleep(deadline - now - self.spin)
         while (now := clock()) < deadline:
@@ -348,6 +359,8 @@ class Realtime(Lockstep):
         self._overran = now > self._slot_end
         if self._overran:
             self.overruns += 1
+            if self._waited and self.lateness[k] > self.period:
+                self.overruns_in_wait += 1
             if self.overruns > self.budget:
                 self.stopped_by_overload = True
                 return False
@@ -379,7 +392,7 @@ class Realtime(Lockstep):
             gc.enable()
 
     def summary(self, ticks: int) -> dict:
-        """Lateness and work p50/p99/max (microseconds), overruns (and those that started a period late),
+        """Lateness and work p50/p99/max (microseconds), overruns (and those of a stall in the pacer's wait),
         missed periods, policy and skipped periods.
 
         Also whether the overload handler stopped the run and which scheduler ran it, and, for a node that
@@ -395,7 +408,7 @@ class Realtime(Lockstep):
             "lateness_max_us": float(lat.max()) * 1e6 if lat.size else 0.0,
             "overruns": self.overruns,
             "overrun_fraction": self.overruns / max(1, self.ticks),
-            "overruns_late_start": int(np.count_nonzero(lat > self.period)),
+            "overruns_in_wait": self.overruns_in_wait,
             "missed_periods": self.overruns + self.missed,
             "missed_fraction": (self.overruns + self.missed) / max(1, self.ticks),
             "overrun_budget": self.budget,
@@ -415,8 +428,8 @@ class Realtime(Lockstep):
         return out
 
 
-FLOOR_KEYS = ("seconds", "ticks", "overruns", "overrun_fraction", "lateness_p50_us", "lateness_p99_us",
-              "lateness_max_us", "skipped_periods", "overrun_policy", "rt_scheduler")
+FLOOR_KEYS = ("seconds", "ticks", "overruns", "overruns_in_wait", "overrun_fraction", "lateness_p50_us",
+              "lateness_p99_us", "lateness_max_us", "skipped_periods", "overrun_policy", "rt_scheduler")
 """Keys of :func:`measure_host_floor`'s result."""
 
 

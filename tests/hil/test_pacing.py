@@ -78,12 +78,10 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
         assert late[11:16] == pytest.approx([4.5, 3.5, 2.5, 1.5, 0.5], abs=1e-4)
         assert np.all(late[16:] < 1e-3)
         assert p.overruns == 5 and p.skipped_periods == 0  # ticks 10..14 end past their slot
-        late_start = 4  # ticks 11..14; tick 10 overran in its work
     else:  # one late tick, then the next boundary of the same grid
         assert late[11] == pytest.approx(4.5, abs=1e-4)
         assert np.all(late[12:] < 1e-3)
         assert p.overruns == 2 and p.skipped_periods == 4  # tick 10 (its work) and tick 11 (its start)
-        late_start = 1
         deadline_12 = p.t0 + (12 + p.skipped_periods) * p.period
         start_11 = p.t0 + 11 * p.period + p.lateness[11]
         assert 0 < deadline_12 - start_11 <= p.period
@@ -91,7 +89,7 @@ def test_a_stall_in_the_work_fake_clock(clock: FakeClock, policy: str) -> None:
     assert OLD_KEYS | {"overrun_policy", "skipped_periods"} <= set(s)
     assert s["overrun_policy"] == policy and s["skipped_periods"] == p.skipped_periods
     assert s["lateness_max_us"] == pytest.approx(4500, abs=0.1)
-    assert s["overruns_late_start"] == late_start
+    assert s["overruns_in_wait"] == 0  # tick 10 overran in its work, the late ticks after it are knock-ons
 
 
 def _run_prepared(pacer: Realtime, clock: FakeClock, n: int, work: Callable[[int], float],
@@ -171,6 +169,7 @@ def test_host_floor_counts_a_host_stall_like_the_loop(policy: str, overruns: int
     f = measure_host_floor(0.05, spin_s=0.0, overrun_policy=policy)
     assert set(f) == set(FLOOR_KEYS) and f["ticks"] == 50 and f["seconds"] == pytest.approx(0.05)
     assert f["overruns"] == overruns and f["skipped_periods"] == skipped
+    assert f["overruns_in_wait"] == 1  # the stalled sleep; a catch-up burst's late ticks are its knock-ons
     assert f["overrun_fraction"] == pytest.approx(overruns / 50)
     assert f["lateness_max_us"] == pytest.approx(3500, abs=0.1) and f["overrun_policy"] == policy
 
