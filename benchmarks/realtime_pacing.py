@@ -408,8 +408,8 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
         in_wait = [sum(s["overruns_in_wait"] for s in group) for group in (fl, lp)]
         print(f"  {policy:<9} overruns of a stall in the pacer's wait: floor {in_wait[0]} "
-              f"({100 * in_wait[0] / sum(s['ticks'] for s in fl):5.3f} %), loop {in_wait[1]} "
-              f"({100 * in_wait[1] / sum(s['ticks'] for s in lp):5.3f} %); the loop's others (a stall in "
+              f"({100 * pooled_fraction(fl, 'overruns_in_wait'):5.3f} %), loop {in_wait[1]} "
+              f"({100 * pooled_fraction(lp, 'overruns_in_wait'):5.3f} %); the loop's others (a stall in "
               f"its work or preparation, or their knock-on) {sum(s['overruns'] for s in lp) - in_wait[1]}")
         late, missed = sum(s["prepare_late"] for s in lp), sum(s["missed_periods"] for s in lp)
         print(f"  {policy:<9} loop  preparations past the next deadline {late}; missed periods {missed}"

@@ -518,8 +518,8 @@ class PlantNode:
         self.last_cmd_tick = dict.fromkeys(self._pwm, -1)  # per PWM frame ID
         self.timed_out = False
         self.heard = False
-        self.sent = dict.fromkeys(_names(enc), 0)
         self._enc_names = _names(enc)
+        self.sent = dict.fromkeys(self._enc_names, 0)
         self._sample: list[can.Message | None] = [None] * len(enc)  # the next period's (prepare_sample)
         self._prepared = False
         self.events: list[dict] = []

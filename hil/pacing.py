@@ -67,7 +67,7 @@ beyond its run-to-run spread. ``SCHED_FIFO`` (``rt_priority``, when
 permitted) is the one host setting that does. A real-time run (:func:`hil.canrun.run_can`,
 :func:`hil.canrun.run_node`, the CLI's ``--mode realtime``) keeps the process's BLAS thread pools at one
 thread (:func:`quiet_thread_pools`): otherwise the worker threads of numpy's and scipy's
-OpenBLAS busy-wait for about 0.1 s after each call of the set-up, as the clock starts.
+OpenBLAS busy-wait for about 0.1 s after the set-up's calls, as the clock starts.
 """
 
 from __future__ import annotations
