@@ -45,32 +45,39 @@ def _gear_loss(tau, v, eta, b):
 
 def rigid_rhs(_t, x, volts, p: PlantParams):
     """x = (q1, q2, qd1, qd2, i1, i2); rigid gears, enabled driver applying ``volts`` (no current limit)."""
+    x = x.tolist()  # Python floats: numpy scalars would make the iteration below several times slower
     q, qd, cur = x[0:2], x[2:4], x[4:6]
-    m, cq, g = _arm_terms(q, qd, p)
-    u = np.zeros(2)
-    fr = np.zeros(2)
-    jr = np.zeros(2)
-    di = np.zeros(2)
-    band = np.zeros(2)
+    m, cq, g = (t.tolist() for t in _arm_terms(q, qd, p))
+    u, fr, jr, di, band, eta = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
     for j in range(2):
-        mot, n, eta = p.motors[j], p.ratios[j], p.gears.efficiencies[j]
+        mot, n = p.motors[j], p.ratios[j]
+        eta[j] = p.gears.efficiencies[j]
         jr[j] = n * n * mot.J_m
         u[j] = n * mot.K_m * cur[j] - n * n * mot.B_m * qd[j]
         fr[j] = _friction(qd[j], p.friction[j])
         di[j] = (volts[j] - mot.R_a * cur[j] - mot.K_b * n * qd[j]) / mot.L_a
-        band[j] = (1.0 / eta - 1.0) * LOSS_TIME / jr[j]  # the band widens with the torque
-    mj = m + np.diag(jr)
-    loss = np.zeros(2)
+        band[j] = (1.0 / eta[j] - 1.0) * LOSS_TIME / jr[j]  # the band widens with the torque
+    # The 2x2 system (M + diag(jr)) qdd = rhs by Cramer's rule, in Python floats: the fixed-point iteration
+    # below solves it some 60 times per call, and Radau calls this some 3,000 times per period.
+    a11, a12, a21, a22 = m[0][0] + jr[0], m[0][1], m[1][0], m[1][1] + jr[1]
+    det = a11 * a22 - a12 * a21
+    base = [u[j] - fr[j] - cq[j] - g[j] for j in range(2)]
+
+    def accel(loss: list[float]) -> tuple[float, float]:
+        r1, r2 = base[0] - loss[0], base[1] - loss[1]
+        return (r1 * a22 - a12 * r2) / det, (a11 * r2 - a21 * r1) / det
+
+    loss = [0.0, 0.0]
     for _ in range(200):  # contraction factor <= 1 - eta: converges to rounding
-        qdd = np.linalg.solve(mj, u - loss - fr - cq - g)
-        tau_t = u - loss - jr * qdd
-        new = np.array([_gear_loss(tau_t[j], qd[j], p.gears.efficiencies[j],
-                                   max(p.gears.loss_speed, band[j] * abs(tau_t[j]))) for j in range(2)])
-        if np.array_equal(new, loss):
-            break
+        qdd = accel(loss)
+        tau = [u[j] - loss[j] - jr[j] * qdd[j] for j in range(2)]  # the torque the gear transmits
+        new = [_gear_loss(tau[j], qd[j], eta[j], max(p.gears.loss_speed, band[j] * abs(tau[j])))
+               for j in range(2)]
+        if abs(new[0] - loss[0]) <= 1e-15 * abs(new[0]) and abs(new[1] - loss[1]) <= 1e-15 * abs(new[1]):
+            break  # to rounding: an exact fixed point may never come (its last bit can cycle)
         loss = new
-    qdd = np.linalg.solve(mj, u - loss - fr - cq - g)
-    return np.concatenate([qd, qdd, di])
+    qdd = accel(loss)
+    return np.array([qd[0], qd[1], qdd[0], qdd[1], di[0], di[1]])
 
 
 def rigid_reference(p: PlantParams, q0, volts_per_period: np.ndarray) -> np.ndarray:
