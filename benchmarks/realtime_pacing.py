@@ -6,9 +6,14 @@ For each overrun policy (:data:`hil.pacing.OVERRUN_POLICIES`) and each repetitio
 2. the loop: :func:`hil.canrun.run_can` (fixed-point PID, ``mode="realtime"``, over ``--bus``: the twin's
    ``inproc``, the one-process default, or python-can's ``virtual``; an overrun budget that never stops the
    run), its ``summary["pacing"]``;
-3. the host floor after (the host's load drifts: the two floors bracket the loop).
+3. the host floor after (the host's load drifts: the two floors bracket the loop);
+4. the work-matched floor: the same pacer, each tick busy-waiting for the loop's median work time
+   (``measure_host_floor(work_s=...)``): whether the length of the loop's tick explains its overruns beyond
+   the floor's (a stall that ends less than a period after the deadline overruns a tick with work, not an
+   empty one), or what the work does in that time (memory, caches) does. Not the issue's floor: a tick
+   that spins does not let the CPU halt as often, and this host stalls mostly on the wake-up from a halt.
 
-and prints the three, and the ratios loop / floor (the mean of the two floors) of the overrun fraction and of
+and prints the four, and the ratios loop / floor (the mean of the two floors) of the overrun fraction and of
 the p99 lateness; the issue-9 targets are at most 1.5 and 2. At the end, per policy: the pooled overrun
 fractions and the median p99s over the repetitions, with their ratios and a 95 % confidence interval of each
 (:func:`bootstrap_ci`: the repetitions resampled with replacement, so the host's drift between repetitions
@@ -378,7 +383,7 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
         run_loop(fw, 0.2, bus)  # warm-up: JIT caches, imports, the bus
         loop_of = functools.partial(run_loop, fw, bus=bus)
         where = f"one process over {bus}"
-    pooled: dict[str, dict[str, list]] = {p: {"floor": [], "loop": []} for p in policies}
+    pooled: dict[str, dict[str, list]] = {p: {"floor": [], "loop": [], "busy": []} for p in policies}
     print(f"{seconds:g} s per run, period 1 ms, spin_s {SPIN_S * 1e6:.0f} us, pid/fixed, {where}, "
           f"rt_priority {rt_priority}")
     for r in range(repeat):
@@ -386,17 +391,21 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             before = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
             loop = loop_of(seconds, overrun_policy=policy, rt_priority=rt_priority)
             after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
+            busy = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority,
+                                      work_s=loop["work_p50_us"] * 1e-6)
             floor_frac = (before["overrun_fraction"] + after["overrun_fraction"]) / 2
             floor_p99 = (before["lateness_p99_us"] + after["lateness_p99_us"]) / 2
             print(f"[{r + 1}/{repeat}] {policy} ({loop['rt_scheduler']})")
             print(line("floor before", before))
             print(line("loop", loop))
             print(line("floor after", after))
+            print(line(f"floor, {busy['work_s'] * 1e6:.0f} us", busy))
             print(f"  ratios        overrun fraction {ratio(loop['overrun_fraction'], floor_frac):5.2f} "
                   f"(target <= {TARGET_OVERRUN_RATIO})  p99 {ratio(loop['lateness_p99_us'], floor_p99):5.2f} "
                   f"(target <= {TARGET_P99_RATIO})")
             pooled[policy]["floor"] += [before, after]
             pooled[policy]["loop"].append(loop)
+            pooled[policy]["busy"].append(busy)
     print("pooled over the repetitions (overrun fraction: all ticks; p99: median of the runs; 95 % "
           "intervals: the repetitions bootstrapped)")
     for policy, runs in pooled.items():
@@ -406,6 +415,10 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             print(f"  {policy:<9} {name:<5} overruns {overruns:5d} of {ticks:7d} ticks "
                   f"({100 * overruns / ticks:5.3f} %), p99 lateness "
                   f"{statistics.median(s['lateness_p99_us'] for s in group):6.0f} us")
+        busy = runs["busy"]
+        busy_us = statistics.median(s["work_s"] for s in busy) * 1e6
+        print(f"  {policy:<9} work-matched floor overruns {sum(s['overruns'] for s in busy):5d} "
+              f"({100 * pooled_fraction(busy):5.3f} %), busy {busy_us:.0f} us per tick (median)")
         in_wait = [sum(s["overruns_in_wait"] for s in group) for group in (fl, lp)]
         print(f"  {policy:<9} overruns of a stall in the pacer's wait: floor {in_wait[0]} "
               f"({100 * pooled_fraction(fl, 'overruns_in_wait'):5.3f} %), loop {in_wait[1]} "
@@ -421,6 +434,11 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
                                                  bootstrap_ci(rounds), targets, strict=True):
             print(f"  {policy:<9} {name:<7} ratio {value:5.2f} [{interval[0]:.2f}, {interval[1]:.2f}]: "
                   f"{verdict(interval, target, len(rounds))} (target <= {target})")
+        matched = [([b], loop) for b, loop in zip(busy, lp, strict=True)]
+        value, interval = pooled_ratios(matched)[0], bootstrap_ci(matched)[0]
+        print(f"  {policy:<9} overrun ratio to the work-matched floor {value:5.2f} [{interval[0]:.2f}, "
+              f"{interval[1]:.2f}] (1 or less: the tick's length explains the loop's excess; above: what its "
+              "work does)")
 
 
 def spin_study(policy: str, seconds: float, repeat: int, spins: list[float],

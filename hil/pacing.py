@@ -347,6 +347,11 @@ class Realtime(Lockstep):
             self.skipped_periods += int(late / period)  # next deadline: the next boundary after now
         self._next = self.t0 + (k + 1 + self.skipped_periods) * period  # tick k + 1's deadline
 
+    @property
+    def tick_start(self) -> float:
+        """Clock reading (``time.perf_counter``, s) at which the current tick started: :meth:`wait`'s end."""
+        return self._start
+
     def done(self, k: int) -> bool:
         """Tick ``k``'s work finished: count an overrun if it ended past the end of its period slot.
 
@@ -428,18 +433,28 @@ class Realtime(Lockstep):
         return out
 
 
-FLOOR_KEYS = ("seconds", "ticks", "overruns", "overruns_in_wait", "overrun_fraction", "lateness_p50_us",
-              "lateness_p99_us", "lateness_max_us", "skipped_periods", "overrun_policy", "rt_scheduler")
+FLOOR_KEYS = ("seconds", "ticks", "work_s", "overruns", "overruns_in_wait", "overrun_fraction",
+              "lateness_p50_us", "lateness_p99_us", "lateness_max_us", "skipped_periods", "overrun_policy",
+              "rt_scheduler")
 """Keys of :func:`measure_host_floor`'s result."""
 
 
 def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float = SPIN_S,
                        rt_priority: int | None = None,
-                       overrun_policy: str = DEFAULT_OVERRUN_POLICY) -> dict:
+                       overrun_policy: str = DEFAULT_OVERRUN_POLICY, work_s: float = 0.0) -> dict:
     """What the host alone costs real-time pacing: the same :class:`Realtime` pacer with no work per tick.
 
     The run never stops on overload (the budget is every tick), so its figures are the floor the HIL loop's
     own ``summary()["pacing"]`` figures can be compared with, measured the same way (module docstring).
+
+    With ``work_s`` > 0 each tick busy-waits that long before it is done: what the host's stalls cost a
+    tick of that length that does nothing else. A stall that ends less than a period after the deadline
+    overruns such a tick when it ends within ``work_s`` of the period (no work: never), and a stall inside
+    the work overruns it and, through its late end, the tick after it. Beside a loop whose ticks take
+    ``work_s``, it tells whether the tick's length explains the loop's overruns beyond the floor's, or what
+    the work does in that time (``benchmarks/realtime_pacing.py`` measures both). It is not the floor: a
+    tick that spins lets the CPU halt less often, and a virtual machine's stalls come mostly on the wake-up
+    from a halt.
 
     Parameters
     ----------
@@ -453,11 +468,13 @@ def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float
         ``SCHED_FIFO`` priority (1..99) when permitted (as :class:`Realtime`).
     overrun_policy : {"skip", "catch-up"}
         Schedule after a stall (as :class:`Realtime`); compare a loop with the floor of its own policy.
+    work_s : float
+        Busy-wait this long in each tick (s), in ``[0, period)``; 0: no work (the floor of issue 9).
 
     Returns
     -------
     dict
-        ``seconds`` (paced time, ticks * period), ``ticks``, ``overruns``, ``overrun_fraction``,
+        ``seconds`` (paced time, ticks * period), ``ticks``, ``work_s``, ``overruns``, ``overrun_fraction``,
         ``lateness_p50_us``, ``lateness_p99_us``, ``lateness_max_us``, ``skipped_periods``,
         ``overrun_policy`` and ``rt_scheduler`` (:data:`FLOOR_KEYS`).
     """
@@ -465,17 +482,23 @@ def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float
         raise ValueError(f"period = {period!r}: must be a finite number > 0 s")
     if not (_finite(seconds) and seconds >= period):
         raise ValueError(f"seconds = {seconds!r}: must be a finite number >= period = {period!r} s")
+    if not (_finite(work_s) and 0 <= work_s < period):
+        raise ValueError(f"work_s = {work_s!r}: must be in [0, period = {period!r}) s")
     n = int(round(seconds / period))
     pacer = Realtime(n, period, overrun_budget=n, spin_s=spin_s, rt_priority=rt_priority,
                      overrun_policy=overrun_policy)
-    wait, done = pacer.wait, pacer.done
+    wait, done, clock = pacer.wait, pacer.done, time.perf_counter
     pacer.start()
     try:
         for k in range(n):
             wait(k)
+            if work_s:
+                end = pacer.tick_start + work_s
+                while clock() < end:
+                    pass
             done(k)
     finally:
         pacer.stop()
     s = pacer.summary(pacer.ticks)
-    figures = {key: s[key] for key in FLOOR_KEYS if key not in ("seconds", "ticks")}
-    return {"seconds": pacer.ticks * period, "ticks": pacer.ticks, **figures}
+    figures = {key: s[key] for key in FLOOR_KEYS if key not in ("seconds", "ticks", "work_s")}
+    return {"seconds": pacer.ticks * period, "ticks": pacer.ticks, "work_s": float(work_s), **figures}

@@ -174,6 +174,18 @@ def test_host_floor_counts_a_host_stall_like_the_loop(policy: str, overruns: int
     assert f["lateness_max_us"] == pytest.approx(3500, abs=0.1) and f["overrun_policy"] == policy
 
 
+def test_a_busy_floor_overruns_on_a_stall_that_an_empty_one_absorbs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stall that ends 0.995 ms after a deadline: no overrun of an empty tick, one of a tick busy for 10 us
+    (its end is past its slot), and neither counts as a stall in the wait (it started less than a period
+    late)."""
+    for work_s, overruns in ((0.0, 0), (1e-5, 1)):
+        monkeypatch.setattr(pacing, "time", FakeClock(oversleep={3: 0.995e-3}))
+        f = measure_host_floor(0.01, spin_s=0.0, work_s=work_s)
+        assert set(f) == set(FLOOR_KEYS) and f["work_s"] == work_s and f["ticks"] == 10
+        assert f["overruns"] == overruns and f["overruns_in_wait"] == 0
+        assert f["lateness_max_us"] == pytest.approx(995, abs=0.1)
+
+
 def test_host_floor_real_clock_keys_and_never_stops() -> None:
     f = measure_host_floor(0.05)
     assert set(f) == set(FLOOR_KEYS) and f["ticks"] == 50
@@ -208,6 +220,8 @@ def test_a_real_20ms_stall(policy: str) -> None:
     ({"spin_s": 2e-3}, "spin_s"), ({"spin_s": -1e-4}, "spin_s"), ({"spin_s": math.nan}, "spin_s"),
     ({"rt_priority": 0}, "rt_priority"), ({"rt_priority": 100}, "rt_priority"),
     ({"overrun_policy": "drop"}, "overrun_policy"), ({"overrun_policy": "skip "}, "overrun_policy"),
+    ({"work_s": -1e-6}, "work_s"), ({"work_s": 1e-3}, "work_s"), ({"work_s": math.nan}, "work_s"),
+    ({"work_s": None}, "work_s"),
 ])
 def test_host_floor_argument_errors(kwargs: dict, field: str) -> None:
     with pytest.raises(ValueError, match=rf"^{field} = "):
