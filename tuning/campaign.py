@@ -55,7 +55,9 @@ import itertools
 import json
 import math
 import os
+import signal
 import socket
+import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -945,6 +947,35 @@ def dashboard_line(client: Any) -> str:
     return link
 
 
+@contextlib.contextmanager
+def _ctrl_c_flag() -> Iterator[threading.Event]:
+    """An event that Ctrl-C (SIGINT) or SIGTERM sets inside the block, where each still does what its
+    handler did (Python's raises KeyboardInterrupt, so does the CLI's for SIGTERM).
+
+    The event outlives a KeyboardInterrupt that other code swallowed: Python only prints one raised while a
+    ``__del__`` or a callback runs (dask's futures have both), so a loop that checks the event still stops.
+    Only handlers written in Python are wrapped, and only in the main thread (signals are handled there);
+    an ignored or default-action signal is left as it is.
+    """
+    event = threading.Event()
+    wrapped: dict[int, Callable] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                def on_signal(signum: int, frame: object, handler: Callable = handler) -> None:
+                    event.set()
+                    handler(signum, frame)
+
+                wrapped[sig] = handler
+                signal.signal(sig, on_signal)
+    try:
+        yield event
+    finally:
+        for sig, handler in wrapped.items():
+            signal.signal(sig, handler)
+
+
 def _eta(seconds: float) -> str:
     if not math.isfinite(seconds):
         return "?"
@@ -1012,7 +1043,7 @@ def run_campaign(spec: CampaignSpec, folder: str | os.PathLike[str], *, resume: 
             f"{w['loaded']} loaded from the cache)")
     try:
         if todo:
-            with cluster_client(scheduler, n_workers) as client:
+            with cluster_client(scheduler, n_workers) as client, _ctrl_c_flag() as ctrl_c:
                 result.workers = len(client.scheduler_info(n_workers=-1)["workers"])
                 result.dashboard = client.dashboard_link
                 say(f"campaign: {len(todo)} jobs on {result.workers} workers; dashboard "
@@ -1038,6 +1069,8 @@ def run_campaign(spec: CampaignSpec, folder: str | os.PathLike[str], *, resume: 
                     rate = result.ran / (time.perf_counter() - started)
                     say(f"campaign: {result.done}/{result.total} jobs done, ETA {_eta(left / rate)}; "
                         f"{job.label()}: MRSE {row['mrse_deg']:.4g} deg")
+                    if ctrl_c.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed on the way
+                        raise KeyboardInterrupt
     except KeyboardInterrupt:
         result.interrupted = True
         raise CampaignInterrupted(_finish(result, t0)) from None

@@ -23,6 +23,7 @@ from tuning.campaign import (
     KEYS,
     SPEC_FILE,
     TABLE_FILE,
+    CampaignInterrupted,
     CampaignSpec,
     check_new_folder,
     job_plant,
@@ -238,6 +239,25 @@ def test_the_table_is_written_whole_and_atomically(tmp_path: Path) -> None:
 # ---- running ---------------------------------------------------------------------------------------------
 
 
+def test_a_ctrl_c_that_library_code_swallowed_still_stops_the_campaign(tmp_path: Path, cluster) -> None:
+    """Ctrl-C after the first finished job, its KeyboardInterrupt caught on the way (as Python does with one
+    raised in a ``__del__`` or a callback): the campaign stops at its next step, with that job saved."""
+    def progress(line: str) -> None:
+        if " jobs done" in line and not hit:
+            hit.append(line)
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass
+
+    hit: list[str] = []
+    with pytest.raises(CampaignInterrupted) as err:
+        run_campaign(_spec(TINY), tmp_path / "c", scheduler=cluster.scheduler_address, progress=progress)
+    assert err.value.result.interrupted and (err.value.result.ran, err.value.result.total) == (1, 4)
+    assert len(read_table(tmp_path / "c")) == 1
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
 def test_campaign_table_rows_hold_settings_metrics_and_the_tuned_gains(tmp_path: Path, cluster) -> None:
     from hil.loop import simulate
     from tuning import report
@@ -406,7 +426,7 @@ def test_ctrl_c_saves_the_finished_jobs_exits_130_and_resume_completes(tmp_path:
             proc.send_signal(signal.SIGINT)
             break
     rest = proc.stderr.read()
-    assert proc.wait(timeout=60) == 130
+    assert proc.wait(timeout=60) == 130, rest
     assert f"continue with: dsptwin campaign --resume {out}" in rest
     done = read_table(out)
     assert 1 <= len(done) < 12
