@@ -10,7 +10,7 @@ For each overrun policy (:data:`hil.pacing.OVERRUN_POLICIES`) and each repetitio
 4. the work-matched floor: the same pacer, each tick busy-waiting for the loop's median work time
    (``measure_host_floor(work_s=...)``): whether the length of the loop's tick explains its overruns beyond
    the floor's (a stall that ends less than a period after the deadline overruns a tick with work, not an
-   empty one), or what the work does in that time (memory, caches) does. Not the issue's floor: a tick
+   empty one), or what the work does in that time (memory, caches). Not the issue's floor: a tick
    that spins does not let the CPU halt as often, and this host stalls mostly on the wake-up from a halt.
 
 and prints the four, and the ratios loop / floor (the mean of the two floors) of the overrun fraction and of
@@ -372,8 +372,8 @@ def verdict(interval: tuple[float, float], target: float, rounds: int) -> str:
 def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int | None = None,
             two_process: bool = False, transport: str = TRANSPORTS[0], pin: bool = False,
             bus: str = ONE_PROCESS_BUSES[0]) -> None:
-    """Floor, loop, floor for each policy and repetition; ratios per run and pooled, with their
-    intervals and verdicts."""
+    """Floor, loop, floor and the work-matched floor for each policy and repetition; ratios per run and
+    pooled, with their intervals and verdicts."""
     fw = make_firmware("pid", "fixed")
     if two_process:
         run_two_process(0.2, policies[0], transport=transport, pin=pin)  # warm-up: the nodes' caches
@@ -392,7 +392,7 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             loop = loop_of(seconds, overrun_policy=policy, rt_priority=rt_priority)
             after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
             busy = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority,
-                                      work_s=loop["work_p50_us"] * 1e-6)
+                                      work_s=min(loop["work_p50_us"] * 1e-6, 0.9e-3))  # < the period
             floor_frac = (before["overrun_fraction"] + after["overrun_fraction"]) / 2
             floor_p99 = (before["lateness_p99_us"] + after["lateness_p99_us"]) / 2
             print(f"[{r + 1}/{repeat}] {policy} ({loop['rt_scheduler']})")

@@ -442,17 +442,20 @@ FLOOR_KEYS = ("seconds", "ticks", "work_s", "overruns", "overruns_in_wait", "ove
 def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float = SPIN_S,
                        rt_priority: int | None = None,
                        overrun_policy: str = DEFAULT_OVERRUN_POLICY, work_s: float = 0.0) -> dict:
-    """What the host alone costs real-time pacing: the same :class:`Realtime` pacer with no work per tick.
+    """What the host alone costs real-time pacing: the same :class:`Realtime` pacer with no work per tick
+    (or, with ``work_s``, a busy-wait).
 
     The run never stops on overload (the budget is every tick), so its figures are the floor the HIL loop's
     own ``summary()["pacing"]`` figures can be compared with, measured the same way (module docstring).
 
     With ``work_s`` > 0 each tick busy-waits that long before it is done: what the host's stalls cost a
     tick of that length that does nothing else. A stall that ends less than a period after the deadline
-    overruns such a tick when it ends within ``work_s`` of the period (no work: never), and a stall inside
-    the work overruns it and, through its late end, the tick after it. Beside a loop whose ticks take
-    ``work_s``, it tells whether the tick's length explains the loop's overruns beyond the floor's, or what
-    the work does in that time (``benchmarks/realtime_pacing.py`` measures both). It is not the floor: a
+    overruns such a tick when it ends within ``work_s`` of the period (no work: never). The busy-wait runs
+    to a fixed end, so a stall inside it overruns the tick only when the stall itself ends past the slot
+    (real work would add the whole stall: the milder case). Beside a loop whose ticks take ``work_s``, it
+    tells whether the tick's length explains the loop's overruns beyond the floor's, or what the work does
+    in that time (``benchmarks/realtime_pacing.py`` measures both; the loop's preparation in the slack is
+    not in it). It is not the floor: a
     tick that spins lets the CPU halt less often, and a virtual machine's stalls come mostly on the wake-up
     from a halt.
 

@@ -959,17 +959,17 @@ def _ctrl_c_flag() -> Iterator[threading.Event]:
     """
     event = threading.Event()
     wrapped: dict[int, Callable] = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            handler = signal.getsignal(sig)
-            if callable(handler):
-                def on_signal(signum: int, frame: object, handler: Callable = handler) -> None:
-                    event.set()
-                    handler(signum, frame)
+    try:  # a signal between two installs still restores the first
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handler = signal.getsignal(sig)
+                if callable(handler):
+                    def on_signal(signum: int, frame: object, handler: Callable = handler) -> None:
+                        event.set()
+                        handler(signum, frame)
 
-                wrapped[sig] = handler
-                signal.signal(sig, on_signal)
-    try:
+                    wrapped[sig] = handler
+                    signal.signal(sig, on_signal)
         yield event
     finally:
         for sig, handler in wrapped.items():
@@ -1060,15 +1060,15 @@ def run_campaign(spec: CampaignSpec, folder: str | os.PathLike[str], *, resume: 
                         result.failed.append({"job_id": job.id, "label": job.label(),
                                               "error": f"{type(exc).__name__}: {exc}"})
                         say(f"campaign: job {job.id} ({job.label()}) failed: {type(exc).__name__}: {exc}")
-                        continue
-                    table.append(row)
-                    if result.ran == 0:
-                        mark(path, [TABLE_FILE])
-                    result.ran += 1
-                    left = len(todo) - result.ran - len(result.failed)
-                    rate = result.ran / (time.perf_counter() - started)
-                    say(f"campaign: {result.done}/{result.total} jobs done, ETA {_eta(left / rate)}; "
-                        f"{job.label()}: MRSE {row['mrse_deg']:.4g} deg")
+                    else:
+                        table.append(row)
+                        if result.ran == 0:
+                            mark(path, [TABLE_FILE])
+                        result.ran += 1
+                        left = len(todo) - result.ran - len(result.failed)
+                        rate = result.ran / (time.perf_counter() - started)
+                        say(f"campaign: {result.done}/{result.total} jobs done, ETA {_eta(left / rate)}; "
+                            f"{job.label()}: MRSE {row['mrse_deg']:.4g} deg")
                     if ctrl_c.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed on the way
                         raise KeyboardInterrupt
     except KeyboardInterrupt:

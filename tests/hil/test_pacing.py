@@ -362,12 +362,18 @@ def test_one_node_per_thread_real_time_nodes_share_the_limit(
     assert _pool_sizes() == {2}  # restored once both nodes left, whichever left first
 
 
+POOL_SIZE_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _in_a_fresh_process(script: str, tmp_path: Path) -> dict:
     """Run ``script`` in a new interpreter (only what it imports is loaded) from the project root; the JSON
     it writes to the file named by ``sys.argv[1]``."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "probe.json"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    # Without the thread-count variables: a dask LocalCluster started by an earlier test in this process
+    # leaves OPENBLAS_NUM_THREADS=1 (and OMP_, MKL_) in os.environ, and the pools' own sizes are the subject.
+    env = {k: v for k, v in os.environ.items() if k not in POOL_SIZE_VARIABLES}
+    env["PYTHONPATH"] = os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
     done = subprocess.run([sys.executable, "-c", textwrap.dedent(script), str(out)], cwd=root, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
