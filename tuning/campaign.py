@@ -931,10 +931,31 @@ def cluster_client(scheduler: str | None = None, n_workers: int | None = None) -
         return
     workers, threads = local_cluster_size(n_workers)
     env = {"NUMBA_NUM_THREADS": str(threads)}
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                      silence_logs=logging.ERROR, env=env) as cluster, Client(cluster) as client:
+    with environment_kept(), LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR, env=env) as cluster, Client(cluster) as client:
         yield client
+
+
+@contextlib.contextmanager
+def environment_kept() -> Iterator[None]:
+    """Give ``os.environ`` back as it was on entry: every variable the block set, changed or removed.
+
+    Why: a dask ``LocalCluster``'s nannies set ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and
+    ``OPENBLAS_NUM_THREADS`` to 1 (and ``PYTHONHASHSEED``) in the environment of the process that starts
+    them, for the workers they spawn, and leave them there: every process started later from it (a
+    two-process HIL run, a benchmark's child) would inherit one-thread BLAS pools it did not ask for.
+    """
+    before = dict(os.environ)
+    try:
+        yield
+    finally:
+        for key in set(os.environ) - set(before):
+            del os.environ[key]
+        for key, value in before.items():
+            if os.environ.get(key) != value:
+                os.environ[key] = value
 
 
 def dashboard_line(client: Any) -> str:

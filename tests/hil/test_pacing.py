@@ -370,8 +370,8 @@ def _in_a_fresh_process(script: str, tmp_path: Path) -> dict:
     it writes to the file named by ``sys.argv[1]``."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "probe.json"
-    # Without the thread-count variables: a dask LocalCluster started by an earlier test in this process
-    # leaves OPENBLAS_NUM_THREADS=1 (and OMP_, MKL_) in os.environ, and the pools' own sizes are the subject.
+    # Without the thread-count variables: the pools' own sizes are the subject, whatever this process's
+    # environment says (a user's setting, or one a library left: tuning.campaign.environment_kept).
     env = {k: v for k, v in os.environ.items() if k not in POOL_SIZE_VARIABLES}
     env["PYTHONPATH"] = os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
     done = subprocess.run([sys.executable, "-c", textwrap.dedent(script), str(out)], cwd=root, env=env,

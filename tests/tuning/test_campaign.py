@@ -26,6 +26,8 @@ from tuning.campaign import (
     CampaignInterrupted,
     CampaignSpec,
     check_new_folder,
+    cluster_client,
+    environment_kept,
     job_plant,
     open_campaign,
     read_table,
@@ -55,10 +57,32 @@ def cluster():
     """One two-worker LocalCluster on 127.0.0.1 for the module's campaigns (``--scheduler``)."""
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                      silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": "1"}) as c:
+    with environment_kept(), LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR, env={"NUMBA_NUM_THREADS": "1"}) as c:
         yield c
+
+
+def test_the_local_cluster_leaves_this_process_environment_as_it_was() -> None:
+    """Its nannies set the BLAS thread counts to 1 in the starting process (for the workers they spawn):
+    later children of this process would inherit them."""
+    before = dict(os.environ)
+    with cluster_client(n_workers=1) as client:
+        assert client.submit(int, "7").result(timeout=60) == 7
+    assert dict(os.environ) == before
+
+
+def test_environment_kept_undoes_what_the_block_set_changed_or_removed(monkeypatch) -> None:
+    monkeypatch.setenv("DSPTWIN_KEPT_CHANGED", "before")
+    monkeypatch.setenv("DSPTWIN_KEPT_REMOVED", "here")
+    monkeypatch.delenv("DSPTWIN_KEPT_ADDED", raising=False)
+    before = dict(os.environ)
+    with environment_kept():
+        os.environ["DSPTWIN_KEPT_CHANGED"] = "after"
+        del os.environ["DSPTWIN_KEPT_REMOVED"]
+        os.environ["DSPTWIN_KEPT_ADDED"] = "1"
+    assert dict(os.environ) == before
 
 
 # ---- the campaign file -----------------------------------------------------------------------------------
