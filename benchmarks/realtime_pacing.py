@@ -91,6 +91,12 @@ from hil.pacing import OVERRUN_POLICIES, SPIN_S, Realtime, measure_host_floor  #
 BUDGET = 10**9
 """Overrun budget of the loop runs: never stop on overload, measure."""
 
+PERIOD_S = 1e-3
+"""The loop's period (the study's 1 kHz)."""
+
+BUSY_MAX_S = 0.9 * PERIOD_S
+"""Longest busy-wait of the work-matched floor (``measure_host_floor`` needs less than the period)."""
+
 TARGET_OVERRUN_RATIO = 1.5
 TARGET_P99_RATIO = 2.0
 
@@ -242,8 +248,9 @@ def run_ping_pong(seconds: float, transport: str, overrun_policy: str,
                 break
             if time.perf_counter() > deadline or child.poll() is not None:
                 raise SystemExit(f"ping-pong over {transport}: the echo process never answered")
-        n = max(1, round(seconds / 1e-3))
-        pacer = Realtime(n, 1e-3, overrun_budget=n, rt_priority=rt_priority, overrun_policy=overrun_policy)
+        n = max(1, round(seconds / PERIOD_S))
+        pacer = Realtime(n, PERIOD_S, overrun_budget=n, rt_priority=rt_priority,
+                         overrun_policy=overrun_policy)
         lost = 0
         pacer.start()
         try:
@@ -392,7 +399,7 @@ def compare(policies: list[str], seconds: float, repeat: int, rt_priority: int |
             loop = loop_of(seconds, overrun_policy=policy, rt_priority=rt_priority)
             after = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority)
             busy = measure_host_floor(seconds, overrun_policy=policy, rt_priority=rt_priority,
-                                      work_s=min(loop["work_p50_us"] * 1e-6, 0.9e-3))  # < the period
+                                      work_s=min(loop["work_p50_us"] * 1e-6, BUSY_MAX_S))
             floor_frac = (before["overrun_fraction"] + after["overrun_fraction"]) / 2
             floor_p99 = (before["lateness_p99_us"] + after["lateness_p99_us"]) / 2
             print(f"[{r + 1}/{repeat}] {policy} ({loop['rt_scheduler']})")

@@ -455,9 +455,8 @@ def measure_host_floor(seconds: float = 2.0, period: float = 1e-3, spin_s: float
     (real work would add the whole stall: the milder case). Beside a loop whose ticks take ``work_s``, it
     tells whether the tick's length explains the loop's overruns beyond the floor's, or what the work does
     in that time (``benchmarks/realtime_pacing.py`` measures both; the loop's preparation in the slack is
-    not in it). It is not the floor: a
-    tick that spins lets the CPU halt less often, and a virtual machine's stalls come mostly on the wake-up
-    from a halt.
+    not in it). It is not the floor: a tick that spins lets the CPU halt less often, and a virtual
+    machine's stalls come mostly on the wake-up from a halt.
 
     Parameters
     ----------
