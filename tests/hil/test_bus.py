@@ -6,8 +6,10 @@ import errno
 import importlib.metadata
 import importlib.util
 import logging
+import os
 import re
 import socket
+import time
 import tomllib
 from pathlib import Path
 
@@ -134,15 +136,25 @@ def test_udp_multicast_stays_on_this_host_unless_told(monkeypatch):
 
 
 def test_udp_multicast_frames_reach_a_second_bus_on_this_host():
-    """Two buses of this process over the loopback's multicast at hop limit 0 (nothing leaves the host)."""
+    """Two buses of this process over the loopback's multicast at hop limit 0 (nothing leaves the host).
+
+    Another process of this host on the same group and port (a benchmark, a second test run) may send
+    frames too: ``b`` waits for this frame, a payload of this process's own, and passes over the others.
+    """
+    payload = os.getpid().to_bytes(4, "little") + os.urandom(4)
     a, b = open_bus("udp_multicast"), open_bus("udp_multicast")
+    got = None
     try:
-        a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
-        got = b.recv(2.0)
+        a.send(can.Message(arbitration_id=0x123, data=payload, is_extended_id=False))
+        deadline = time.monotonic() + 2.0
+        while got is None and (left := deadline - time.monotonic()) > 0:
+            msg = b.recv(left)
+            if msg is not None and msg.arbitration_id == 0x123 and bytes(msg.data) == payload:
+                got = msg
     finally:
         a.shutdown()
         b.shutdown()
-    assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
+    assert got is not None, "the frame did not reach the second bus within 2 s"
 
 
 # ----------------------------------------------------------------------------- missing packages and drivers

@@ -2,11 +2,17 @@
 
 Without vcan0 these tests fail when they were asked for (``-m vcan``, or ``DSPTWIN_REQUIRE_VCAN=1`` as the
 VM runner sets), and are skipped with the reason otherwise (the default suite on a machine without CAN).
+
+The two-process runs fork their nodes from this process (:class:`ForkedNode`), each running the command
+line of ``python -m hil.canrun``; one test starts ``dsptwin hil-node`` as fresh interpreters. Why: in the
+emulated VM a fresh interpreter spends minutes importing numpy, scipy and python-control (about 250 s of
+each node's 250-370 s), once per node and test; a fork has them already.
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -17,6 +23,7 @@ import numpy as np
 import pytest
 
 from firmware.registry import make_firmware
+from hil import canrun
 from hil.bus import VCAN, link_up
 from hil.canrun import run_can
 from hil.loop import simulate
@@ -24,6 +31,51 @@ from hil.loop import simulate
 pytestmark = pytest.mark.vcan
 ROOT = Path(__file__).resolve().parents[2]
 SECONDS = 1.0
+
+
+def _node_main(argv: list[str], stdout: Path, stderr: Path) -> None:
+    """The forked child: ``python -m hil.canrun ARGV``, its output in two files; exits with its code."""
+    with stdout.open("w") as out, stderr.open("w") as err:
+        os.dup2(out.fileno(), 1)  # also what C code (numba, python-can's backends) writes
+        os.dup2(err.fileno(), 2)
+        sys.stdout, sys.stderr = out, err
+        try:
+            code = canrun.main(argv)
+        finally:
+            out.flush()
+            err.flush()
+    raise SystemExit(code)
+
+
+class ForkedNode:
+    """A node's process forked from this one, with the command line of ``python -m hil.canrun``.
+
+    Its own process and its own SocketCAN socket, as a fresh ``hil.canrun`` would have: only the imports and
+    the JIT-compiled kernels are the parent's. Output goes to ``<out>.stdout`` and ``<out>.stderr``.
+    """
+
+    def __init__(self, argv: list[str], out: Path) -> None:
+        self._files = out.with_suffix(".stdout"), out.with_suffix(".stderr")
+        # fork, not spawn: a spawned child would import everything again (the cost this class avoids)
+        fork = multiprocessing.get_context("fork")
+        self.process = fork.Process(target=_node_main, args=(argv, *self._files))
+        self.process.start()
+
+    def poll(self) -> int | None:
+        """Its exit code, or None while it runs."""
+        return self.process.exitcode
+
+    def communicate(self, timeout: float) -> tuple[str, str]:
+        """Wait up to ``timeout`` s for it to end (killed after that); its stdout and stderr."""
+        self.process.join(timeout)
+        if self.process.exitcode is None:
+            self.process.kill()
+            self.process.join()
+        return tuple(f.read_text() if f.exists() else "" for f in self._files)
+
+    @property
+    def returncode(self) -> int | None:
+        return self.process.exitcode
 
 
 @pytest.fixture(autouse=True)
@@ -58,14 +110,11 @@ def test_lockstep_over_vcan0_equals_direct(fw, direct) -> None:
 
 
 def test_two_processes_over_vcan0_equal_direct(direct, tmp_path: Path) -> None:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
     # the emulated VM is ~100x slower than the host: a generous silence limit keeps every period in step
-    base = [sys.executable, "-m", "hil.canrun", "--seconds", str(SECONDS), "--interface", "socketcan",
-            "--channel", VCAN, "--startup-timeout", "120", "--peer-timeout", "10"]
-    fw_p = subprocess.Popen([*base, "firmware", "--out", str(tmp_path / "fw")], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    pl_p = subprocess.Popen([*base, "plant", "--out", str(tmp_path / "plant")], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    base = ["--seconds", str(SECONDS), "--interface", "socketcan", "--channel", VCAN,
+            "--startup-timeout", "120", "--peer-timeout", "10"]
+    fw_p = ForkedNode([*base, "firmware", "--out", str(tmp_path / "fw")], tmp_path / "fw")
+    pl_p = ForkedNode([*base, "plant", "--out", str(tmp_path / "plant")], tmp_path / "plant")
     outs = [p.communicate(timeout=600) for p in (fw_p, pl_p)]
     assert fw_p.returncode == 0, outs[0][1]
     assert pl_p.returncode == 0, outs[1][1]
@@ -83,13 +132,11 @@ def test_two_processes_a_dying_peer_is_detected(tmp_path: Path, dying: str) -> N
     """One node stops answering after 1 s of a 28 s run (its process exits); the other must exit with code 3
     within the peer timeout (plus the VM's slowness), naming the silent node, instead of waiting for hours."""
     survivor = "plant" if dying == "firmware" else "firmware"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
     peer_timeout = 2.0
-    base = [sys.executable, "-m", "hil.canrun", "--interface", "socketcan", "--channel", VCAN,
-            "--startup-timeout", "120", "--peer-timeout", str(peer_timeout)]
-    procs = {role: subprocess.Popen([*base, role, "--seconds", "1.0" if role == dying else "28.0", "--out",
-                                     str(tmp_path / role)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True)
+    base = ["--interface", "socketcan", "--channel", VCAN, "--startup-timeout", "120", "--peer-timeout",
+            str(peer_timeout)]
+    procs = {role: ForkedNode([*base, role, "--seconds", "1.0" if role == dying else "28.0", "--out",
+                               str(tmp_path / role)], tmp_path / role)
              for role in (survivor, dying)}
     t_dead = t_exit = None
     deadline = time.monotonic() + 600
