@@ -69,6 +69,38 @@ class _Channel:
 _CHANNELS: dict[object, _Channel] = {}
 _CHANNELS_LOCK = threading.Lock()
 
+_FIELDS = frozenset(("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
+                     "channel", "dlc", "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator"))
+# A copy sets these slots directly: Message.__init__ (its argument handling) was a third of a send's time,
+# twice per frame in the one-process loop's tick. Only while they are all of a Message's fields (python-can
+# 4.x); with any other slot the copy goes through __init__, which knows its defaults.
+_SLOTS_ARE_FIELDS = set(getattr(can.Message, "__slots__", ())) - {"__weakref__"} == _FIELDS
+_new_message = object.__new__
+
+
+def _copy(msg: can.Message, stamp: float, channel: object, length: int, is_rx: bool) -> can.Message:
+    """The frame a receiver gets: ``msg``'s fields with its own time stamp, channel and direction."""
+    if not _SLOTS_ARE_FIELDS:
+        return can.Message(
+            timestamp=stamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, channel=channel,
+            dlc=length, data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=is_rx,
+            bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator, check=False)
+    copy = _new_message(can.Message)
+    copy.timestamp = stamp
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    copy.dlc = length
+    copy.data = bytearray(msg.data)
+    copy.is_fd = msg.is_fd
+    copy.is_rx = is_rx
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
+    return copy
+
 
 class InProcessBus(can.BusABC):
     """A python-can bus to the other ``inproc`` buses of its channel in this process.
@@ -151,12 +183,7 @@ class InProcessBus(can.BusABC):
                 full += 1
                 continue
             # The fields, not a deepcopy: a Message holds nothing else that a receiver could share.
-            rx.queue.append(can.Message(
-                timestamp=stamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                is_remote_frame=remote, is_error_frame=msg.is_error_frame, channel=self.channel, dlc=length,
-                data=bytearray(data), is_fd=msg.is_fd, is_rx=rx is not own,
-                bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
-                check=False))
+            rx.queue.append(_copy(msg, stamp, self.channel, length, rx is not own))
             if rx.waiters:  # read after the append: a receiver that counted itself in first is notified
                 with rx.ready:
                     rx.ready.notify_all()

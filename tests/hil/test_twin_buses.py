@@ -271,6 +271,25 @@ def test_hostcan_refuses_a_bad_channel_or_port_in_one_clear_line(kwargs, message
 # inproc only -------------------------------------------------------------------------------------------
 
 
+@given(frame=frames(), is_rx=st.booleans(), stamp=st.floats(0, 2e9))
+def test_inproc_copies_a_frame_as_message_init_would(frame, is_rx, stamp):
+    """The copy that sets the slots directly has every field the ``Message(...)`` copy has (the one used
+    when python-can's Message has other slots than these)."""
+    from hil import inproc
+
+    length = frame.dlc if frame.is_remote_frame else len(frame.data)
+    kept = inproc._SLOTS_ARE_FIELDS
+    try:
+        inproc._SLOTS_ARE_FIELDS = True
+        fast = inproc._copy(frame, stamp, "ch", length, is_rx)
+        inproc._SLOTS_ARE_FIELDS = False
+        slow = inproc._copy(frame, stamp, "ch", length, is_rx)
+    finally:
+        inproc._SLOTS_ARE_FIELDS = kept
+    assert {f: getattr(fast, f) for f in inproc._FIELDS} == {f: getattr(slow, f) for f in inproc._FIELDS}
+    assert fast.data is not frame.data and fast.equals(slow, timestamp_delta=None)
+
+
 def test_inproc_hands_each_receiver_its_own_copy():
     """A sender may reuse its frame object (FrameCodec does); two receivers never share one either."""
     a, b, c = (_open("inproc") for _ in range(3))
