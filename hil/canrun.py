@@ -671,6 +671,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="controller option, VALUE a TOML value (feedforward=false, fc_hz=15.9155); "
                          "repeatable")
     a = ap.parse_args(argv)
+    try:
+        return _run_main(a)
+    except (ValueError, OSError, TimeoutError) as exc:  # bad input, unreadable file, absent CAN peer
+        print(f"python -m hil.canrun {a.role}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_main(a: argparse.Namespace) -> int:
+    """:func:`main` after its arguments were parsed."""
     options = _options(a.option)
     if a.plant is None:
         fw, plant = make_firmware(a.controller, a.arith, **options), None

@@ -94,7 +94,7 @@ def _copy(msg: can.Message, stamp: float, channel: object, length: int, is_rx: b
     copy.is_error_frame = msg.is_error_frame
     copy.channel = channel
     copy.dlc = length
-    copy.data = bytearray(msg.data)
+    copy.data = bytearray() if msg.is_remote_frame else bytearray(msg.data)  # as __init__: no remote data
     copy.is_fd = msg.is_fd
     copy.is_rx = is_rx
     copy.bitrate_switch = msg.bitrate_switch

@@ -915,7 +915,8 @@ def cluster_client(scheduler: str | None = None, n_workers: int | None = None) -
     """A dask Client: on ``scheduler`` (an address), or on a LocalCluster on 127.0.0.1 closed on exit.
 
     The local cluster has ``n_workers`` (default: one per core) single-threaded worker processes, each with
-    cores / workers numba threads; its dashboard listens on 127.0.0.1 only.
+    cores / workers numba threads; its dashboard listens on 127.0.0.1 only. On exit ``os.environ`` is as it
+    was on entry (:func:`environment_kept`: the nannies' thread counts, and whatever the block changed).
     """
     import logging
 
@@ -943,9 +944,16 @@ def environment_kept() -> Iterator[None]:
     """Give ``os.environ`` back as it was on entry: every variable the block set, changed or removed.
 
     Why: a dask ``LocalCluster``'s nannies set ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and
-    ``OPENBLAS_NUM_THREADS`` to 1 (and ``PYTHONHASHSEED``) in the environment of the process that starts
-    them, for the workers they spawn, and leave them there: every process started later from it (a
-    two-process HIL run, a benchmark's child) would inherit one-thread BLAS pools it did not ask for.
+    ``OPENBLAS_NUM_THREADS`` to 1 (and ``MALLOC_TRIM_THRESHOLD_``, ``PYTHONHASHSEED``: dask's
+    ``distributed.nanny.pre-spawn-environ``) in the environment of the process that starts them, for the
+    workers they spawn, and leave them there: every process started later from it (a two-process HIL run,
+    a benchmark's child) would inherit one-thread BLAS pools it did not ask for. Inside the block they
+    stay set (a nanny that restarts a worker sets them again), and so a process started there inherits
+    them. What the block itself changed in the environment is undone too.
+
+    Yields
+    ------
+    None
     """
     before = dict(os.environ)
     try:

@@ -154,8 +154,8 @@ def test_node_logs_stamp_each_frame_with_its_period_and_keep_the_fault_counts(tm
     assert len(sent) == round(seconds * 1e3) and sent == pwm_times("plant")
 
 
-def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path,
-                                                                  in_two_threads) -> None:
+def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_path: Path, in_two_threads,
+                                                                  capsys) -> None:
     """``python -m hil.canrun firmware|plant --plant FILE --option NAME=VALUE`` (here in two threads)."""
     from hil.canrun import main
 
@@ -167,8 +167,13 @@ def test_the_node_runner_takes_an_arm_file_and_controller_options(direct, tmp_pa
     n = round(seconds * 1e3)
     assert np.array_equal(np.load(tmp_path / "plant.npz")["q_true"], direct.q_true[:n])
     assert np.array_equal(np.load(tmp_path / "firmware.npz")["dbg"][:, 6:9], direct.volts[:n])
-    with pytest.raises(ValueError, match=r"--option 'fc_hz': expected NAME=VALUE"):
-        main(["firmware", "--option", "fc_hz"])
+    capsys.readouterr()
+    # bad input: one line naming it, exit 2 (as dsptwin's commands)
+    for argv, message in ((["firmware", "--option", "fc_hz"], "--option 'fc_hz': expected NAME=VALUE"),
+                          (["plant", "--seconds", "-1"], "seconds = -1.0: must be in [0.001, 3600]")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"python -m hil.canrun {argv[0]}: error: {message}" in err, err
 
 
 def test_a_three_joint_log_decodes_with_the_generated_protocol(fw, dh3, tmp_path: Path) -> None:

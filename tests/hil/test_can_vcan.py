@@ -5,18 +5,21 @@ VM runner sets), and are skipped with the reason otherwise (the default suite on
 
 The two-process runs fork their nodes from this process (:class:`ForkedNode`), each running the command
 line of ``python -m hil.canrun``; one test starts ``dsptwin hil-node`` as fresh interpreters. Why: in the
-emulated VM a fresh interpreter spends minutes importing numpy, scipy and python-control (about 250 s of
-each node's 250-370 s), once per node and test; a fork has them already.
+emulated VM a fresh interpreter spends about 200 s importing numpy, scipy and python-control, once per
+node and test; a fork has them already.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import json
+import logging
 import multiprocessing
 import os
 import subprocess
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -34,31 +37,49 @@ SECONDS = 1.0
 
 
 def _node_main(argv: list[str], stdout: Path, stderr: Path) -> None:
-    """The forked child: ``python -m hil.canrun ARGV``, its output in two files; exits with its code."""
+    """The forked child: ``python -m hil.canrun ARGV``, its output in two files; ends with its exit code.
+
+    As a fresh interpreter would: warnings of the logging module and a fatal error's trace go to the stderr
+    file (not to pytest's handlers, which the fork inherited), an uncaught exception prints its traceback
+    there and exits 1, and ``SystemExit`` with a message prints it and exits 1.
+    """
     with stdout.open("w") as out, stderr.open("w") as err:
         os.dup2(out.fileno(), 1)  # also what C code (numba, python-can's backends) writes
         os.dup2(err.fileno(), 2)
         sys.stdout, sys.stderr = out, err
+        for handler in logging.root.handlers[:]:  # pytest's capture: a fresh root logger has none
+            logging.root.removeHandler(handler)
+        logging.root.setLevel(logging.WARNING)
+        faulthandler.enable(err)
         try:
             code = canrun.main(argv)
-        finally:
-            out.flush()
-            err.flush()
-    raise SystemExit(code)
+        except SystemExit as exc:
+            code = exc.code
+        except BaseException:  # reported as the interpreter would, then exit 1
+            traceback.print_exc(file=err)
+            code = 1
+        if code is not None and not isinstance(code, int):
+            print(code, file=err)
+            code = 1
+        out.flush()
+        err.flush()
+    os._exit(code or 0)  # not multiprocessing's exit: it would run the parent's (pytest's) atexit hooks
 
 
 class ForkedNode:
     """A node's process forked from this one, with the command line of ``python -m hil.canrun``.
 
-    Its own process and its own SocketCAN socket, as a fresh ``hil.canrun`` would have: only the imports and
-    the JIT-compiled kernels are the parent's. Output goes to ``<out>.stdout`` and ``<out>.stderr``.
+    Its own process and its own SocketCAN socket, as a fresh ``hil.canrun`` would have. Inherited from this
+    process, unlike a fresh one: the imported modules and their state (the JIT-compiled kernels among
+    them), the environment, the working directory and the signal handlers. Output goes to
+    ``<out>.stdout`` and ``<out>.stderr``. A daemon: one left running when the tests end is killed.
     """
 
     def __init__(self, argv: list[str], out: Path) -> None:
         self._files = out.with_suffix(".stdout"), out.with_suffix(".stderr")
         # fork, not spawn: a spawned child would import everything again (the cost this class avoids)
         fork = multiprocessing.get_context("fork")
-        self.process = fork.Process(target=_node_main, args=(argv, *self._files))
+        self.process = fork.Process(target=_node_main, args=(argv, *self._files), daemon=True)
         self.process.start()
 
     def poll(self) -> int | None:
@@ -71,10 +92,12 @@ class ForkedNode:
         if self.process.exitcode is None:
             self.process.kill()
             self.process.join()
-        return tuple(f.read_text() if f.exists() else "" for f in self._files)
+        out, err = (f.read_text() if f.exists() else "" for f in self._files)
+        return out, err
 
     @property
     def returncode(self) -> int | None:
+        """Its exit code (negative: the signal that ended it), or None while it runs."""
         return self.process.exitcode
 
 

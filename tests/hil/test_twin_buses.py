@@ -271,12 +271,24 @@ def test_hostcan_refuses_a_bad_channel_or_port_in_one_clear_line(kwargs, message
 # inproc only -------------------------------------------------------------------------------------------
 
 
-@given(frame=frames(), is_rx=st.booleans(), stamp=st.floats(0, 2e9))
-def test_inproc_copies_a_frame_as_message_init_would(frame, is_rx, stamp):
-    """The copy that sets the slots directly has every field the ``Message(...)`` copy has (the one used
-    when python-can's Message has other slots than these)."""
+def test_inproc_takes_the_fast_copy_with_this_python_can():
+    """python-can's Message has exactly the fields the copy sets: otherwise the copy still works (through
+    ``Message.__init__``) but the one-process tick loses this speed-up, and ``hil.inproc._FIELDS`` needs
+    the new field."""
     from hil import inproc
 
+    assert inproc._SLOTS_ARE_FIELDS, sorted(set(can.Message.__slots__) ^ inproc._FIELDS)
+
+
+@given(frame=frames(), is_rx=st.booleans(), stamp=st.floats(0, 2e9), late_data=st.binary(max_size=8))
+def test_inproc_copies_a_frame_as_message_init_would(frame, is_rx, stamp, late_data):
+    """The copy that sets the slots directly has every field the ``Message(...)`` copy has (the one used
+    when python-can's Message has other slots than these), also for a remote frame given data after it
+    was made (``Message.__init__`` drops a remote frame's data)."""
+    from hil import inproc
+
+    if frame.is_remote_frame and late_data:
+        frame.data = bytearray(late_data)
     length = frame.dlc if frame.is_remote_frame else len(frame.data)
     kept = inproc._SLOTS_ARE_FIELDS
     try:

@@ -64,12 +64,16 @@ def cluster():
         yield c
 
 
-def test_the_local_cluster_leaves_this_process_environment_as_it_was() -> None:
+def test_the_local_cluster_leaves_this_process_environment_as_it_was(monkeypatch) -> None:
     """Its nannies set the BLAS thread counts to 1 in the starting process (for the workers they spawn):
     later children of this process would inherit them."""
+    counts = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    for key in counts:  # unset, so that the nannies' setting shows
+        monkeypatch.delenv(key, raising=False)
     before = dict(os.environ)
     with cluster_client(n_workers=1) as client:
         assert client.submit(int, "7").result(timeout=60) == 7
+        assert any(key in os.environ for key in counts), "dask no longer sets them: nothing to test here"
     assert dict(os.environ) == before
 
 
