@@ -67,19 +67,22 @@ def _node_main(argv: list[str], stdout: Path, stderr: Path) -> None:
 
 
 class ForkedNode:
-    """A node's process forked from this one, with the command line of ``python -m hil.canrun``.
+    """A node's process forked from this one, with the command line of ``python -m hil.canrun ARGV --out
+    OUT``.
 
     Its own process and its own SocketCAN socket, as a fresh ``hil.canrun`` would have. Inherited from this
     process, unlike a fresh one: the imported modules and their state (the JIT-compiled kernels among
     them), the environment, the working directory and the signal handlers. Output goes to
-    ``<out>.stdout`` and ``<out>.stderr``. A daemon: one left running when the tests end is killed.
+    ``<out>.stdout`` and ``<out>.stderr``, beside the node's ``<out>.json`` and ``<out>.npz``. A daemon: one
+    left running when the tests end is killed.
     """
 
     def __init__(self, argv: list[str], out: Path) -> None:
         self._files = out.with_suffix(".stdout"), out.with_suffix(".stderr")
         # fork, not spawn: a spawned child would import everything again (the cost this class avoids)
         fork = multiprocessing.get_context("fork")
-        self.process = fork.Process(target=_node_main, args=(argv, *self._files), daemon=True)
+        self.process = fork.Process(target=_node_main, args=([*argv, "--out", str(out)], *self._files),
+                                    daemon=True)
         self.process.start()
 
     def poll(self) -> int | None:
@@ -136,8 +139,8 @@ def test_two_processes_over_vcan0_equal_direct(direct, tmp_path: Path) -> None:
     # the emulated VM is ~100x slower than the host: a generous silence limit keeps every period in step
     base = ["--seconds", str(SECONDS), "--interface", "socketcan", "--channel", VCAN,
             "--startup-timeout", "120", "--peer-timeout", "10"]
-    fw_p = ForkedNode([*base, "firmware", "--out", str(tmp_path / "fw")], tmp_path / "fw")
-    pl_p = ForkedNode([*base, "plant", "--out", str(tmp_path / "plant")], tmp_path / "plant")
+    fw_p = ForkedNode([*base, "firmware"], tmp_path / "fw")
+    pl_p = ForkedNode([*base, "plant"], tmp_path / "plant")
     outs = [p.communicate(timeout=600) for p in (fw_p, pl_p)]
     assert fw_p.returncode == 0, outs[0][1]
     assert pl_p.returncode == 0, outs[1][1]
@@ -158,8 +161,7 @@ def test_two_processes_a_dying_peer_is_detected(tmp_path: Path, dying: str) -> N
     peer_timeout = 2.0
     base = ["--interface", "socketcan", "--channel", VCAN, "--startup-timeout", "120", "--peer-timeout",
             str(peer_timeout)]
-    procs = {role: ForkedNode([*base, role, "--seconds", "1.0" if role == dying else "28.0", "--out",
-                               str(tmp_path / role)], tmp_path / role)
+    procs = {role: ForkedNode([*base, role, "--seconds", "1.0" if role == dying else "28.0"], tmp_path / role)
              for role in (survivor, dying)}
     t_dead = t_exit = None
     deadline = time.monotonic() + 600
