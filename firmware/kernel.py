@@ -44,8 +44,8 @@ def parallel_kernel(fn: F) -> F:
 # Numba keys a closure's cache entry on a pickle of its cell contents; a captured dispatcher pickles with a
 # per-process UUID, so every new process misses the cache and recompiles (seconds per firmware variant).
 # _ClosureCache keys the entry instead on the code of the closure, the values it captures (kernels by their
-# own code, recursively; numbers and arrays by value) and the source text of every package those kernels
-# come from, so any edit of firmware/ or plant/ sources invalidates it.
+# own code, recursively; numbers and arrays by value; numpy scalar types by dtype) and the source text of
+# every package those kernels come from, so any edit of firmware/ or plant/ sources invalidates it.
 
 
 def _package_digest(module_name: str) -> bytes:
@@ -106,6 +106,8 @@ def _closure_digest(fn, h, seen: set[int]) -> None:
             h.update(value.dtype.str.encode() + value.tobytes())
         elif isinstance(value, int | float | bool | str | np.generic | type(None)):
             h.update(repr((type(value).__name__, value)).encode())
+        elif isinstance(value, type) and issubclass(value, np.generic):  # a register type, np.int64 say
+            h.update(repr(("dtype", np.dtype(value).str)).encode())
         elif callable(value) and hasattr(value, "__code__"):
             _closure_digest(value, h, seen)
         else:
