@@ -18,7 +18,9 @@ OUT="$ROOT/.vcan-results"
 rm -rf "$OUT"
 mkdir -p "$OUT"
 
-PYTEST="DSPTWIN_REQUIRE_VCAN=1 PYTHONDONTWRITEBYTECODE=1 $PY -m pytest -m vcan -p no:cacheprovider -rA \
+# -n 0: no pytest-xdist workers (the default addopts start one per core); in the emulated guest each would be a
+# fresh interpreter, ~200 s of imports.
+PYTEST="DSPTWIN_REQUIRE_VCAN=1 PYTHONDONTWRITEBYTECODE=1 $PY -m pytest -m vcan -n 0 -p no:cacheprovider -rA \
 --junitxml=$OUT/junit.xml $TESTS"
 
 if [ -r /sys/class/net/vcan0/flags ] && [ $(( $(cat /sys/class/net/vcan0/flags) & 1 )) -eq 1 ]; then
