@@ -8,6 +8,7 @@ compiled and the interpreted routine agree bit for bit.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -150,7 +151,9 @@ def closure_kernel(fn: F, parallel: bool = False) -> F:
     Parameters
     ----------
     fn : callable
-        The closure; it may capture kernels, numbers and numpy arrays.
+        The closure; it may capture kernels, closures, numbers, strings, numpy arrays and numpy scalar
+        types. Any other capture cannot key a cache entry: the kernel is then compiled in every process
+        that uses it, with a ``RuntimeWarning`` that names the capture.
     parallel : bool
         Run its ``numba.prange`` loops on all cores.
 
@@ -164,7 +167,9 @@ def closure_kernel(fn: F, parallel: bool = False) -> F:
     h = hashlib.sha256()
     try:
         _closure_digest(fn, h, set())
-    except TypeError:  # a capture it cannot key: compile per process, still correct
+    except TypeError as exc:  # a capture it cannot key: compile per process, still correct, but say so
+        warnings.warn(f"closure kernel {fn.__qualname__}: {exc}; it is compiled in every process that uses "
+                      "it, not cached on disk", RuntimeWarning, stacklevel=2)
         return numba.njit(nogil=True, parallel=parallel)(fn)
     # Numba names a compiled function's symbols by its qualified name and a per-process counter: two
     # variants compiled in different processes can get the same symbol, and a process that loads both from

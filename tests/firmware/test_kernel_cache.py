@@ -15,6 +15,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 from numba.core.caching import NullCache
 from numba.core.registry import CPUDispatcher
 
@@ -127,3 +128,17 @@ def test_a_second_process_loads_a_closure_kernel_that_captures_a_type(tmp_path: 
     assert first.count("data saved") == 2 and "data loaded" not in first
     assert second.count("data loaded") == 2 and "data saved" not in second
     assert first.splitlines()[-1] == second.splitlines()[-1] == "3.0 3.5"
+
+
+def test_a_capture_that_cannot_key_an_entry_is_compiled_per_process_with_a_warning() -> None:
+    from firmware.kernel import closure_kernel
+
+    table = {"gain": 2.0}
+
+    def scaled(x):
+        return x * 2.0 if table else x
+
+    with pytest.warns(RuntimeWarning, match=r"scaled: cannot key a cache entry on a captured dict; it is "
+                                            r"compiled in every process"):
+        kernel = closure_kernel(scaled)
+    assert isinstance(kernel._cache, NullCache)
