@@ -104,7 +104,7 @@ def _closure_digest(fn, h, seen: set[int]) -> None:
         if isinstance(value, CPUDispatcher):
             _closure_digest(value.py_func, h, seen)
         elif isinstance(value, np.ndarray):
-            h.update(value.dtype.str.encode() + value.tobytes())
+            h.update(repr((value.dtype.str, value.shape)).encode() + value.tobytes())  # numba freezes both
         elif isinstance(value, int | float | bool | str | np.generic | type(None)):
             h.update(repr((type(value).__name__, value)).encode())
         elif isinstance(value, type) and issubclass(value, np.generic):  # a register type, np.int64 say

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Create and bring up a virtual SocketCAN interface on a developer's Linux machine (needs root / sudo).
-# Then `python -m pytest -m vcan` and `dsptwin hil --interface socketcan --channel vcan0` use it.
+# Then `python -m pytest -m vcan -n 0` and `dsptwin hil --interface socketcan --channel vcan0` use it.
 set -euo pipefail
 NAME="${1:-vcan0}"
 SUDO=""

@@ -89,6 +89,22 @@ def test_a_captured_register_type_keys_the_entry_by_its_dtype() -> None:
     assert len({_digest(_factory(t)) for t in (np.int64, np.int32, np.float32, np.float64)}) == 4
 
 
+def _table_factory(table):
+    def first(out):
+        out[0] = table.ravel()[0]
+
+    return first
+
+
+def test_a_captured_array_keys_the_entry_by_its_dtype_shape_and_values() -> None:
+    """Numba freezes a captured array as a constant, shape included: the same bytes in another shape are
+    another variant."""
+    a = np.arange(4.0)
+    keys = {_digest(_table_factory(x)) for x in (a, a.reshape(2, 2), a.reshape(1, 4), a.astype(np.float32),
+                                                   a + 1.0)}
+    assert len(keys) == 5 and _digest(_table_factory(a.copy())) == _digest(_table_factory(a))
+
+
 MODULE = textwrap.dedent('''
     import numpy as np
 

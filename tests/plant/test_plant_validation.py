@@ -2,7 +2,7 @@
 backlash, gear losses, the driver's current limit, an independent stiff ODE solution, the bits of the plant
 before these features (a recording), and compiled/interpreted/batched bit-identity.
 
-Run ``pytest tests/plant/test_plant_validation.py -s -q`` to see the measured figures (lines ``FIGURE``).
+Run ``pytest tests/plant/test_plant_validation.py -s -q -n 0`` to see the measured figures (lines ``FIGURE``).
 """
 
 from __future__ import annotations
@@ -155,12 +155,13 @@ def test_energy_drift_figure(with_backlash: bool) -> None:
 @example(q1=-1.5, q2=0.0, payload=0.0, with_backlash=True)  # failed a bound of 1e-4 of the swing
 def test_energy_drift_property(q1: float, q2: float, payload: float, with_backlash: bool) -> None:
     """Rigid, RK4's energy error is at round-off (at most 1.3e-12 of the swing in over 100 releases). With the
-    undamped backlash springs the RK4 sub-step across the band edge's kink dominates it: the error grows
-    with the impact speed, about as the square root of the swing (4e-7 J at a 1.5 mJ swing, 5e-5 J at
-    2.3 J), so the bound is 1e-4 of the geometric mean of the swing and the arm's whole potential range
-    (bottom to top); over 790 releases, a third of them near the bottom, the worst was 0.17 of it. A bound
-    of 1e-4 of the swing alone fails near the bottom (3.4e-4 at a 7 mJ swing; hypothesis found
-    q1 = -1.5, q2 = 0 with backlash)."""
+    undamped backlash springs the RK4 sub-step across the band edge's kink dominates it, and it falls more
+    slowly than the swing as the release nears the bottom (4e-7 J at a 1.5 mJ swing, 5e-5 J at 2.3 J: about
+    swing^0.66). So the bound is 1e-4 of the geometric mean of the swing and the arm's whole potential
+    range (bottom to top): 1e-4 of the swing for a release from the top, looser only near the bottom (0.7 %
+    of a 1 mJ swing); over 790 releases, a third of them near the bottom, the worst was 0.17 of it. A bound
+    of 1e-4 of the swing alone fails near the bottom: hypothesis found q1 = -1.5, q2 = 0 with backlash
+    (1.5e-4 of a 5.5 mJ swing), and releases near the bottom reached 3.4e-4."""
     params = conservative(PlantParams.default(payload), with_backlash)
     poses = ((q1, q2), (-math.pi / 2, 0.0), (math.pi / 2, 0.0))  # released, bottom, top
     v = [potential_energy(np.array(q), params.arm) for q in poses]
