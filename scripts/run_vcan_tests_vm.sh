@@ -18,8 +18,8 @@ OUT="$ROOT/.vcan-results"
 rm -rf "$OUT"
 mkdir -p "$OUT"
 
-# -n 0: no pytest-xdist workers (the default addopts start one per core); in the emulated guest each would be a
-# fresh interpreter, ~200 s of imports.
+# -n 0: no pytest-xdist workers (the default addopts start one per core); in the emulated guest each
+# would be a fresh interpreter, ~200 s of imports.
 PYTEST="DSPTWIN_REQUIRE_VCAN=1 PYTHONDONTWRITEBYTECODE=1 $PY -m pytest -m vcan -n 0 -p no:cacheprovider -rA \
 --junitxml=$OUT/junit.xml $TESTS"
 
