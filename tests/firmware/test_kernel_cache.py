@@ -19,7 +19,7 @@ import pytest
 from numba.core.caching import NullCache
 from numba.core.registry import CPUDispatcher
 
-from firmware.kernel import _closure_digest
+from firmware.kernel import _closure_digest, closure_kernel
 from firmware.registry import BUILTIN_CONTROLLERS
 from hil import loop
 from hil.system import default_system, load_system
@@ -147,8 +147,6 @@ def test_a_second_process_loads_a_closure_kernel_that_captures_a_type(tmp_path: 
 
 
 def test_a_capture_that_cannot_key_an_entry_is_compiled_per_process_with_a_warning() -> None:
-    from firmware.kernel import closure_kernel
-
     table = {"gain": 2.0}
 
     def scaled(x):
