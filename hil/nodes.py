@@ -15,6 +15,11 @@ With ``sync=True`` (both nodes count the same periods: lockstep, or both in one 
 rolling counter is not the current period's is ``late`` and ignored; with ``sync=False`` (a node paced by
 its own clock) only repeated and stale counters are rejected.
 
+The firmware node runs its ENCODER frames' checks, the ISR and the PWM payloads of each period through
+the compiled kernels of :mod:`hil.nodekernel` when they cover the protocol (``compiled``): the receiver's
+rules and the codec's bytes, proven equal to the interpreted path (:meth:`FirmwareNode._period`, the
+reference) by ``tests/hil/test_node_kernel.py``, in about half a real-time tick's time.
+
 Each node checks the content of a frame through its receiver's validators, before the frame takes its
 counter slot (so a refused frame leaves the slot to the genuine frame of the period): the plant refuses a
 PWM compare value above TBPRD (``compare``) and a driver state the driver does not have (``drive``), the
@@ -66,6 +71,7 @@ from firmware.peripherals import GEAR, V_SUPPLY, board_io
 from firmware.registry import Firmware
 from hardware.board import Board, default_board
 from hardware.driver import DEFAULT_SAFE_STATE, DRIVE_BRAKE, DRIVE_COAST, DRIVE_NAMES, DRIVE_ON, safe_drive
+from hil import nodekernel
 from hil.faults import SensorFaults
 from hil.loop import LoopPlant, loop_plant
 from hil.protocol import (
@@ -237,6 +243,11 @@ class FirmwareNode:
     link_speed : sequence of float, optional
         Per joint the link's no-load rate (rad/s) of the plausibility check (:func:`encoder_jump_limits`;
         needed for a board other than the study's: :func:`no_load_link_speeds` of its arm).
+    compiled : bool, optional
+        Run each period's ENCODER checks, ISR and PWM payloads through the compiled kernels of
+        :mod:`hil.nodekernel` (the same frames, counters and state as the interpreted receiver and codecs,
+        proven by tests, in about half the time of a real-time tick): ``None`` (default) when they cover
+        the protocol, ``True`` always (ValueError when they do not), ``False`` never.
 
     Attributes
     ----------
@@ -251,7 +262,9 @@ class FirmwareNode:
 
     def __init__(self, bus: can.BusABC, fw: Firmware, gains: np.ndarray | None = None, n_record: int = 0,
                  status_period_ticks: int = 100, dt: float = 1e-3,
-                 link_speed: Sequence[float] | None = None) -> None:
+                 link_speed: Sequence[float] | None = None, compiled: bool | None = None) -> None:
+        if compiled not in (None, True, False):
+            raise ValueError(f"compiled = {compiled!r}: allowed None (when covered), True, False")
         if not (isinstance(status_period_ticks, int) and status_period_ticks >= 1):
             raise ValueError(f"status_period_ticks = {status_period_ticks!r}: must be an integer >= 1")
         n = fw.n_joints
@@ -274,7 +287,7 @@ class FirmwareNode:
         self._drive = fw.layout.pwm.index("drive")  # the driver-state lines in pwm_out
         self.tx_status = FrameCodec(db.get_message_by_frame_id(STATUS_ID))
         self.status_period = status_period_ticks
-        self.counts = [0] * n
+        self._counts = np.zeros(n, np.int64)
         self.sent = {**dict.fromkeys(_names(pwm), 0), "STATUS": 0}
         self.missed = 0
         self.clears = 0  # CLEAR_FAULT requests received (the ISR applies or refuses each)
@@ -288,10 +301,54 @@ class FirmwareNode:
         self.record_pwm = np.zeros((n_record, len(fw.layout.pwm)), np.int64)
         self.ticks = 0
         self._qposcnt = np.zeros(n, np.int64)  # the eQEP position counters the ISR reads
+        self._kernels = None
+        lay = nodekernel.layout(enc, pwm, self.rx, self._pwm_source) if compiled is not False else None
+        if lay is not None:
+            self._setup_kernels(lay)
+        elif compiled is True:
+            raise ValueError("compiled = True: the compiled period does not cover this protocol "
+                             "(hil.nodekernel.layout); use compiled = None or False")
         # Compile the ISR for these argument types now, on scratch state: a first-call JIT inside the
         # loop would stall it for seconds (minutes in an emulated VM) and the peer would time out.
         self.isr(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, np.zeros(n, np.int64), True,
                  *fw.new_outputs())
+
+    @property
+    def compiled(self) -> bool:
+        """Whether each period runs through the compiled kernels (:mod:`hil.nodekernel`)."""
+        return self._kernels is not None
+
+    @property
+    def counts(self) -> list[int]:
+        """The unbounded counts extended from the frames' 24-bit values, per joint (a copy)."""
+        return [int(c) for c in self._counts]
+
+    def _pwm_source(self, signal: str) -> int | None:
+        """The index in ``pwm_out`` of a PWM frame's signal (what :meth:`step` sends in it), or ``None``."""
+        if signal == "Drive":
+            return self._drive
+        for _, joints in self._tx_pwm:
+            for cmp_name, i_cmp, dir_name, i_dir in joints:
+                if signal in (cmp_name, dir_name):
+                    return i_cmp if signal == cmp_name else i_dir
+        return None
+
+    def _setup_kernels(self, lay: nodekernel.NodeLayout) -> None:
+        """Build the compiled period (its state beside the reference's) and compile it now, on scratch
+        state, for the same reason as the ISR below."""
+        self._rxs = nodekernel.new_rx_state(lay, self.rx)
+        self._enc_row = {fid: i for i, fid in enumerate(lay.enc_ids)}
+        names = {f: self.rx.db.get_message_by_frame_id(f).name for f in lay.enc_ids}
+        self._enc_stats = [self.rx.stats[names[f]] for f in lay.enc_ids]
+        self._payloads = tuple(np.frombuffer(codec.frame.data, np.uint8) for codec, _ in self._tx_pwm)
+        take = nodekernel.make_take(lay, self.jump_limit)
+        finish = nodekernel.make_finish(self.isr, self.n_joints, lay)
+        take(bytearray(int(lay.enc_length[0])), int(lay.enc_length[0]), 0, 0, -1, self._rxs.copy(),
+             self._counts.copy())
+        finish(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, self._qposcnt.copy(),
+               self._rxs.copy(), self._counts.copy(), True, True, 0, *self.fw.new_outputs(),
+               tuple(p.copy() for p in self._payloads), self.record_dbg[:0], self.record_pwm[:0])
+        self._kernels = (take, finish)
 
     def clear_summary(self) -> dict[str, int]:
         """CLEAR_FAULT requests received and refused by the ISR (inputs not yet valid again)."""
@@ -314,7 +371,7 @@ class FirmwareNode:
         further than its motor can in ``periods``."""
         def check(values: dict[str, int], periods: int) -> str | None:
             for j, name in joints:
-                c = self.counts[j]
+                c = int(self._counts[j])
                 if abs(unwrap_s24(c, values[name]) - c) > periods * self.jump_limit[j]:
                     return "implausible"
             return None
@@ -338,9 +395,24 @@ class FirmwareNode:
             self._on_other(fid, values)
             return
         for j, name in joints:
-            self.counts[j] = unwrap_s24(self.counts[j], values[name])
+            self._counts[j] = unwrap_s24(int(self._counts[j]), values[name])
         self._fresh[fid] = (self.rx.tick, values["Counter"])
         self.heard = True
+
+    def _take_compiled(self, msg: can.Message, expected: int | None) -> None:
+        """:meth:`_take` through the compiled check (:mod:`hil.nodekernel`) for an ENCODER frame."""
+        i = self._enc_row.get(msg.arbitration_id)
+        if i is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+            self._take(msg, expected)  # the receiver's own rules: format, other IDs, CLEAR_FAULT
+            return
+        code = self._kernels[0](msg.data, msg.dlc, i, self.rx.tick, -1 if expected is None else expected,
+                                self._rxs, self._counts)
+        if code >= nodekernel.TAKE_COMPLETE:
+            code -= nodekernel.TAKE_COMPLETE
+            self._complete = True
+        self._enc_stats[i][nodekernel.TAKE_CODES[code]] += 1
+        if code == 0:
+            self.heard = True
 
     def _sample(self) -> bool:
         """Whether the frames accepted since the last sample form one: every ENCODER frame, one counter,
@@ -383,6 +455,26 @@ class FirmwareNode:
         """
         self.rx.tick = k
         self.heard = False
+        ok = self._period_compiled(k, timeout, sync) if self._kernels is not None else \
+            self._period(k, timeout, sync)
+        if not ok:
+            self.missed += 1
+        st = status(self.sys_state)
+        st = (int(st[0]), int(st[1]), int(st[2]))
+        faulted = st[1] != 0
+        last = self._last_status
+        if last is None or st[:2] != last[:2] or k % self.status_period == 0:
+            if last is not None and (st[1] != 0) != (last[1] != 0):
+                self.events.append({"t": k * self.dt, "tick": k, "event": "latched" if faulted else "cleared",
+                                    "fault_flags": st[1]})
+            self._last_status = st
+            self.send_status()
+        self.ticks += 1
+        return ok
+
+    def _period(self, k: int, timeout: float, sync: bool) -> bool:
+        """The period's sample, ISR, record and PWM frames, interpreted (the reference of
+        :meth:`_period_compiled`); returns whether the sample arrived."""
         expected = k if sync else None
         if sync:
             self._fresh.clear()  # only frames of this period count
@@ -393,19 +485,24 @@ class FirmwareNode:
         if ok:
             counter = next(iter(self._fresh.values()))[1]
             self._fresh.clear()
-            for j, c in enumerate(self.counts):
-                self._qposcnt[j] = c & _U32
+            for j, c in enumerate(self._counts):
+                self._qposcnt[j] = int(c) & _U32
         else:
             counter = k
-            self.missed += 1
         pwm, dbg = self.pwm, self.dbg
         self.isr(self.sys_state, self.ctrl_state, self.gains, self._qposcnt, ok, pwm, dbg)
-        st = status(self.sys_state)
-        st = (int(st[0]), int(st[1]), int(st[2]))
-        faulted = st[1] != 0
         # Unsynchronised, the PWM frames echo the counter of the ENCODER frames they answer.
         if sync:
             counter = k
+        self._send_pwm(counter)
+        if k < self.record_dbg.shape[0]:
+            self.record_dbg[k] = dbg
+            self.record_pwm[k] = pwm
+        return ok
+
+    def _send_pwm(self, counter: int) -> None:
+        """Encode and send the period's PWM frames from ``pwm_out`` (raises for a value out of range)."""
+        pwm = self.pwm
         drive = int(pwm[self._drive])
         for codec, joints in self._tx_pwm:
             values = {"Drive": drive}
@@ -414,18 +511,31 @@ class FirmwareNode:
                 values[dir_name] = int(pwm[i_dir])
             self.bus.send(codec.encode(counter=counter, **values))
             self.sent[codec.message.name] += 1
-        last = self._last_status
-        if last is None or st[:2] != last[:2] or k % self.status_period == 0:
-            if last is not None and (st[1] != 0) != (last[1] != 0):
-                self.events.append({"t": k * self.dt, "tick": k, "event": "latched" if faulted else "cleared",
-                                    "fault_flags": st[1]})
-            self._last_status = st
-            self.send_status()
-        if k < self.record_dbg.shape[0]:
-            self.record_dbg[k] = dbg
-            self.record_pwm[k] = pwm
-        self.ticks += 1
+
+    def _period_compiled(self, k: int, timeout: float, sync: bool) -> bool:
+        """:meth:`_period` through the compiled kernels (:mod:`hil.nodekernel`), frame for frame the same."""
+        expected = k if sync else None
+        if sync:
+            self._rxs[:, nodekernel.RX_FRESH_COUNTER] = -1  # only frames of this period count
+        self._complete = False
+        if self._pending is not None:
+            msg, self._pending = self._pending, None
+            self._take_compiled(msg, expected)
+        ok = _poll(self.bus, timeout, lambda msg: self._take_compiled(msg, expected), self._sampled)
+        counter = self._kernels[1](self.sys_state, self.ctrl_state, self.gains, self._qposcnt, self._rxs,
+                                   self._counts, ok, sync, k, self.pwm, self.dbg, self._payloads,
+                                   self.record_dbg, self.record_pwm)
+        if counter < 0:  # a pwm_out value outside its signal's range: the codec raises, naming it
+            self._send_pwm(-counter - 1)
+            return ok
+        for codec, _ in self._tx_pwm:
+            codec.counter = counter
+            self.bus.send(codec.frame)
+            self.sent[codec.message.name] += 1
         return ok
+
+    def _sampled(self) -> bool:
+        return self._complete
 
 
 def _plant_board(params: PlantParams | ArmModel, board: Board | None) -> Board | None:

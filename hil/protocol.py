@@ -77,7 +77,8 @@ def _crc8_table(poly: int = 0x1D) -> tuple[int, ...]:
     return tuple(table)
 
 
-_CRC8 = _crc8_table()
+CRC8_TABLE = _crc8_table()
+"""CRC-8 SAE J1850 by byte: ``crc = CRC8_TABLE[crc ^ byte]`` (:func:`crc8_j1850`)."""
 
 
 def crc8_j1850(data: bytes | bytearray | memoryview, init: int = 0xFF, xorout: int = 0xFF) -> int:
@@ -96,7 +97,7 @@ def crc8_j1850(data: bytes | bytearray | memoryview, init: int = 0xFF, xorout: i
         The checksum, 0..255.
     """
     crc = init
-    table = _CRC8
+    table = CRC8_TABLE
     for b in data:
         crc = table[crc ^ b]
     return crc ^ xorout
@@ -177,6 +178,11 @@ class RawCodec:
         self._nbits = 8 * length
         # The big-endian read of the payload is made only for a message that has a big-endian signal.
         self._big = any(shift >= self._nbits for _, shift, _, _ in fields)
+
+    @property
+    def fields(self) -> tuple[tuple[str, int, int, int], ...]:
+        """``(name, shift, mask, sign)`` per signal, in the message's signal order (class docstring)."""
+        return self._fields
 
     def encode(self, values: Mapping[str, int]) -> bytes:
         """The payload of ``values`` (raw, one per signal of the message), unused bits 0.
@@ -559,6 +565,11 @@ class Receiver:
         self.stats: dict[str, dict[str, int]] = {
             m.name: {"ok": 0, **{r: 0 for r in REASONS}} for m in self._msgs.values()}
         self.stats["other"] = {"ignored": 0, "unknown_id": 0, "format": 0}
+
+    def counter_window(self, frame_id: int) -> float:
+        """Ticks after an accepted frame of ``frame_id`` during which its counter rules hold (``inf``: for
+        ever, a message sent on event; 0: the rules are off). Raises KeyError for an ID it does not accept."""
+        return self._window[frame_id]
 
     def check(self, frame: can.Message, expected_counter: int | None = None) -> dict[str, int] | None:
         """Validate ``frame``; return its raw decoded signals, or ``None`` (counted) when it is bad.

@@ -1,0 +1,291 @@
+"""The firmware node's compiled period (hil/nodekernel.py) against the interpreted one it replaces.
+
+The receiver (hil.protocol.Receiver) and the frame codec are the reference; the kernels are their compiled
+twin. Each property drives two firmware nodes, one of each kind, with the same random stream of frames
+(valid, with a wrong counter, replayed, with a bit flipped, of a wrong length or format, from other IDs,
+CLEAR_FAULT with a right or wrong key, jumping counts, junk with a valid checksum) and checks after every
+period that both counted the same, moved the same counts, ran the ISR into the same state and sent the same
+frames, byte for byte.
+"""
+
+from __future__ import annotations
+
+import collections
+from functools import cache
+
+import can
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from firmware.registry import make_firmware
+from hil import nodekernel
+from hil.nodes import FirmwareNode
+from hil.protocol import (
+    CLEAR_FAULT_ID,
+    CLEAR_KEY,
+    PWM_ID,
+    STATUS_ID,
+    FrameCodec,
+    frame_checksum,
+    joint_frames,
+    protocol_database,
+)
+from hil.system import load_system
+from plant.armfile import ARMS_DIR
+
+
+class ListBus:
+    """Just what a node uses of a bus: ``recv`` from a queue filled by the test, ``send`` recorded."""
+
+    def __init__(self) -> None:
+        self.queue: collections.deque[can.Message] = collections.deque()
+        self.sent: list[tuple[int, int, bytes]] = []
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.queue.popleft() if self.queue else None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append((msg.arbitration_id, msg.dlc, bytes(msg.data)))
+
+
+@cache
+def _firmware(name: str):
+    if name == "dh3dof":
+        return load_system(ARMS_DIR / "dh3dof.toml").firmware("pid", "fixed", feedforward=False,
+                                                                fc_hz=15.9155)
+    controller, arith = name.split("-")
+    return make_firmware(controller, arith)
+
+
+FIRMWARES = ("pid-fixed", "smc-float", "dh3dof")
+LINK_SPEED = {"dh3dof": (1.0, 1.0, 1.0)}
+
+
+def _pair(name: str) -> tuple[FirmwareNode, FirmwareNode]:
+    fw = _firmware(name)
+    nodes = tuple(FirmwareNode(ListBus(), fw, n_record=64, link_speed=LINK_SPEED.get(name), compiled=c)
+                  for c in (False, True))
+    assert not nodes[0].compiled and nodes[1].compiled
+    return nodes
+
+
+def _message(fid: int, data: bytes | bytearray, **flags: object) -> can.Message:
+    flags.setdefault("is_extended_id", False)  # python-can's default is an extended ID
+    return can.Message(arbitration_id=fid, data=bytearray(data), dlc=flags.pop("dlc", len(data)),
+                       check=False, **flags)
+
+
+KINDS = ("valid", "counter", "previous", "replay", "bitflip", "length", "dlc", "short", "extended", "remote",
+         "error", "fd", "foreign", "pwm", "status", "clear", "clear_bad_key", "jump", "junk")
+
+# An integer parameter near the boundaries the rules have: counters, jump limits, the 24-bit wrap.
+param = st.one_of(st.integers(-20, 20), st.integers(-(1 << 24), 1 << 24))
+# The counter kinds drawn more often: they reach the counter rules' corners (window, staleness, samples).
+action = st.tuples(st.sampled_from((*KINDS, "counter", "counter", "previous", "previous", "valid")),
+                   st.integers(0, 3), param)
+# A move of each count: (multiple of its jump limit, counts beside it), so that moves land on the limit.
+move = st.tuples(st.sampled_from((-2, -1, -1, 0, 0, 0, 1, 1, 2)), st.integers(-1, 1))
+period = st.tuples(st.lists(move, min_size=3, max_size=3),
+                   st.lists(action, max_size=4),
+                   st.sampled_from(("all", "all", "none", "first", "last")),  # the genuine frames sent first
+                   # the sender's counter step (unsynchronised: 0 repeats, 8 and more look stale)
+                   st.sampled_from((1, 1, 1, 0, 2, 7, 8, 9, 15)),
+                   st.sampled_from((0, 0, 0, 1, 2, 7, 8, 9)))  # periods after it without frames
+
+
+STILL = [(0, 0)] * 3
+
+
+class Stream:
+    """Builds each period's frames from the drawn actions, the same for both nodes."""
+
+    def __init__(self, name: str, start: list[int], limits: tuple[int, ...]) -> None:
+        db = protocol_database(_firmware(name).n_joints)
+        self.limits = limits
+        self.enc = joint_frames(db, "ENCODER")
+        self.codecs = [FrameCodec(f.message) for f in self.enc]
+        self.counts = list(start[: sum(len(f.joints) for f in self.enc)])
+        self.history: list[can.Message] = []
+        self.counter = self.previous = -1
+
+    def genuine(self, i: int, counter: int, offset: int = 0) -> can.Message:
+        frame = self.enc[i]
+        values = {f"Count{j + 1}": ((self.counts[j] + offset + (1 << 23)) & 0xFFFFFF) - (1 << 23)
+                  for j in frame.joints}
+        msg = self.codecs[i].encode(counter=counter, **values)
+        return _message(msg.arbitration_id, msg.data)
+
+    def frames(self, k: int, moves: list[tuple[int, int]], actions: list, genuine: str, counter_step: int,
+               sync: bool) -> list[can.Message]:
+        """Period ``k``'s frames: the genuine ones (all, none, or only the first or the last ENCODER
+        frame; the period's counter, or unsynchronised the sender's, stepped by ``counter_step``), then
+        ``actions``."""
+        for j in range(len(self.counts)):
+            times, beside = moves[j]
+            self.counts[j] += times * self.limits[j] + beside
+        self.previous = self.counter
+        self.counter = k if sync else self.counter + counter_step
+        n = len(self.enc)
+        rows = {"all": range(n), "none": (), "first": (0,), "last": (n - 1,)}[genuine]
+        out = [self.genuine(i, self.counter) for i in rows]
+        for kind, i, p in actions:
+            i %= len(self.enc)
+            fid = self.enc[i].frame_id
+            good = self.genuine(i, self.counter)
+            data = bytearray(good.data)
+            if kind == "valid":
+                msg = good
+            elif kind == "counter":
+                msg = self.genuine(i, p)
+            elif kind == "previous":  # the last period's counter: late, or a frame of that sample
+                msg = self.genuine(i, self.previous)
+            elif kind == "replay":
+                msg = self.history[p % len(self.history)] if self.history else good
+            elif kind == "bitflip":
+                data[p % len(data)] ^= 1 << (p % 8)
+                msg = _message(fid, data)
+            elif kind == "length":
+                msg = _message(fid, data[: p % len(data)] if p % 2 else data + b"\0")
+            elif kind == "dlc":
+                msg = _message(fid, data, dlc=p % 9 if p % 9 != len(data) else 0)
+            elif kind == "short":  # the right DLC on fewer data bytes
+                msg = _message(fid, data[: p % len(data)], dlc=len(data))
+            elif kind in ("extended", "remote", "error", "fd"):
+                flag = {"extended": "is_extended_id", "remote": "is_remote_frame", "error": "is_error_frame",
+                        "fd": "is_fd"}[kind]
+                msg = _message(fid, data, **{flag: True})
+            elif kind in ("foreign", "pwm", "status"):
+                fid = {"foreign": p % 0x7FF, "pwm": PWM_ID, "status": STATUS_ID}[kind]
+                msg = _message(fid, bytes(range(p % 9)))
+            elif kind in ("clear", "clear_bad_key"):
+                key = CLEAR_KEY if kind == "clear" else (CLEAR_KEY + 1 + p % 255) % 256
+                payload = bytes((key, p % 16))
+                msg = _message(CLEAR_FAULT_ID, payload + bytes((frame_checksum(CLEAR_FAULT_ID, payload),)))
+            elif kind == "jump":
+                msg = self.genuine(i, k, offset=p if abs(p) > 20 else p * self.limits[0] + p % 3 - 1)
+            else:  # junk with a valid checksum
+                payload = (p & 0xFFFFFFFFFFFFFF).to_bytes(7, "little")[: len(data) - 1]
+                msg = _message(fid, payload + bytes((frame_checksum(fid, payload),)))
+            out.append(msg)
+        self.history.extend(out)
+        return out
+
+
+def _copy(msg: can.Message) -> can.Message:
+    return can.Message(arbitration_id=msg.arbitration_id, data=bytearray(msg.data), dlc=msg.dlc,
+                       is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                       is_error_frame=msg.is_error_frame, is_fd=msg.is_fd, check=False)
+
+
+def _assert_same(ref: FirmwareNode, fast: FirmwareNode, k: int) -> None:
+    assert fast.rx.stats == ref.rx.stats, k
+    assert fast.counts == ref.counts, k
+    for name in ("heard", "missed", "clears", "events", "sent"):
+        assert getattr(fast, name) == getattr(ref, name), (name, k)
+    for a, b in ((fast.sys_state, ref.sys_state), (fast.ctrl_state, ref.ctrl_state), (fast.pwm, ref.pwm),
+                 (fast.dbg, ref.dbg), (fast._qposcnt, ref._qposcnt), (fast.record_dbg, ref.record_dbg),
+                 (fast.record_pwm, ref.record_pwm)):
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
+    assert fast.bus.sent == ref.bus.sent, k
+
+
+# Where both nodes' counts start (their state set alike): anywhere, or near the 24-bit wrap at +-2**23.
+count = st.one_of(st.integers(-(1 << 30), 1 << 30), st.integers((1 << 23) - 2000, (1 << 23) + 2000),
+                  st.integers(-(1 << 23) - 2000, -(1 << 23) + 2000))
+
+
+@pytest.mark.parametrize("name", FIRMWARES)
+@settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@given(start=st.lists(count, min_size=3, max_size=3),
+       periods=st.lists(period, min_size=1, max_size=40), sync=st.booleans())
+@example(start=[(1 << 23) - 5, -(1 << 23) + 3, 0],  # the 24-bit wrap
+         periods=[([(0, 2), (0, -2), (0, 0)], [], "all", 1, 0)] * 4, sync=True)
+# a repeated counter 8 periods on (the window's end: accepted), then 7 on (repeated)
+@example(start=[0, 0, 0], sync=False,
+         periods=[(STILL, [], "all", 1, 7), (STILL, [], "all", 0, 6), (STILL, [], "all", 0, 0)])
+@example(start=[0, 0, 0], periods=[(STILL, [], "first", 1, 1), (STILL, [("previous", 1, 0)], "none", 1, 0)],
+         sync=False)  # 3 joints: the frames of one counter two periods apart are not a sample
+@example(start=[0, 0, 0], periods=[(STILL, [("counter", 1, 5)], "first", 1, 0)] * 2,
+         sync=False)  # 3 joints: frames of two counters in one period are not a sample
+def test_compiled_period_equals_the_interpreted_one(name: str, start: list[int], periods: list,
+                                                    sync: bool) -> None:
+    ref, fast = _pair(name)
+    for node in (ref, fast):
+        node._counts[:] = start[: node.n_joints]
+    stream = Stream(name, start, ref.jump_limit)
+    k = 0
+    for moves, actions, genuine, counter_step, idle in periods:
+        frames = stream.frames(k, moves, actions, genuine, counter_step, sync)
+        for node in (ref, fast):
+            node.bus.queue.extend(_copy(m) for m in frames)
+        for _ in range(1 + idle):
+            assert fast.step(k, 0.0, sync) == ref.step(k, 0.0, sync), k
+            _assert_same(ref, fast, k)
+            # what a period left queued (frames after its complete sample) waits for the next, in both
+            assert [bytes(m.data) for m in fast.bus.queue] == [bytes(m.data) for m in ref.bus.queue]
+            k += 1
+
+
+def test_a_pwm_value_out_of_range_raises_as_the_codec_does() -> None:
+    """The compiled range check of the PWM signals hands the period to the codec, which names the value."""
+    import numba
+
+    ref, fast = _pair("pid-fixed")
+
+    @numba.njit
+    def isr_out_of_range(sys_state, ctrl_state, gains, qposcnt, ok, pwm, dbg):
+        pwm[:] = 0
+        pwm[0] = 70_000  # Cmp1 holds 0..65535
+
+    lay = nodekernel.layout(joint_frames(protocol_database(2), "ENCODER"),
+                            joint_frames(protocol_database(2), "PWM"), fast.rx, fast._pwm_source)
+    fast._kernels = (fast._kernels[0], nodekernel.make_finish(isr_out_of_range, 2, lay))
+    ref.isr = isr_out_of_range
+    errors = []
+    for node in (ref, fast):
+        with pytest.raises(ValueError, match="Cmp1 = 70000") as exc:
+            node.step(0, 0.0)
+        errors.append(str(exc.value))
+    assert errors[0] == errors[1] and fast.bus.sent == ref.bus.sent == []
+    assert not fast.record_pwm.any()  # the period was not recorded, as the reference records after the send
+
+
+def test_the_kernels_cover_every_protocol_the_twin_generates() -> None:
+    for n in (1, 2, 3, 4, 5, 6, 7):
+        db = protocol_database(n)
+        fw_like = FirmwareNode.__new__(FirmwareNode)  # only _pwm_source's inputs are needed
+        fw_like._drive = 2 * n
+        fw_like._tx_pwm = [(None, tuple((f"Cmp{j + 1}", 2 * j, f"Dir{j + 1}", 2 * j + 1) for j in f.joints))
+                           for f in joint_frames(db, "PWM")]
+        from hil.protocol import Receiver
+
+        enc = joint_frames(db, "ENCODER")
+        rx = Receiver(db, accept=[f.name for f in enc])
+        assert nodekernel.layout(enc, joint_frames(db, "PWM"), rx, fw_like._pwm_source) is not None, n
+
+
+def test_compiled_true_refuses_a_protocol_it_does_not_cover(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(nodekernel, "layout", lambda *a: None)
+    fw = _firmware("pid-fixed")
+    with pytest.raises(ValueError, match="compiled = True"):
+        FirmwareNode(ListBus(), fw, compiled=True)
+    assert not FirmwareNode(ListBus(), fw).compiled  # the default falls back to the reference
+    with pytest.raises(ValueError, match="compiled = 'yes'"):
+        FirmwareNode(ListBus(), fw, compiled="yes")
+
+
+def test_a_can_run_uses_the_compiled_period_without_compiling_in_the_loop() -> None:
+    """The node compiles its kernels for the types the loop passes before the clock starts (a first-call
+    JIT inside a real-time loop would stall it for seconds), caches them on disk (a fresh node process
+    loads them), and a CAN run takes the compiled path."""
+    from numba.core.caching import NullCache
+
+    from hil.canrun import run_can
+
+    res = run_can(make_firmware("pid", "fixed"), seconds=0.05, interface="inproc", channel="node-kernel-run")
+    fwn = res.extra["firmware"]
+    assert fwn.compiled and res.summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == 50
+    assert [len(kernel.signatures) for kernel in fwn._kernels] == [1, 1]
+    assert not any(isinstance(kernel._cache, NullCache) for kernel in fwn._kernels)
