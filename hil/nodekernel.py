@@ -10,7 +10,7 @@ other nodes, unknown IDs, frames of the wrong format) still goes through :class:
   checksum, counter: repeated, late, stale; then the node's plausibility check of the counts, and only then
   the counter slot) and, when accepted, the node's action (:meth:`hil.nodes.FirmwareNode._take`): each
   joint's count extended from its 24 bits, the frame marked fresh for the period's sample.
-- :func:`make_finish`: the period's end (:meth:`hil.nodes.FirmwareNode.step`): the sample, the ISR, the
+- :func:`make_finish`: the period's end (:meth:`hil.nodes.FirmwareNode._period`): the sample, the ISR, the
   PWM payloads with their checksums, the record.
 
 :class:`hil.protocol.Receiver` and :class:`hil.protocol.FrameCodec` are the reference. The kernels are their
@@ -113,13 +113,15 @@ def _little_fields(codec: RawCodec | None) -> dict[str, tuple[int, int, int]] | 
 
 
 def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Receiver,
-           pwm_source: Callable[[str], int | None]) -> NodeLayout | None:
+           pwm_source: Callable[[int, str], int | None]) -> NodeLayout | None:
     """The kernels' view of a protocol's ENCODER and PWM frames, or ``None`` when they cannot run it.
 
-    Covered: frames of at most 8 bytes that :func:`hil.protocol.compile_raw_codec` compiles, little-endian
-    signals, ENCODER frames of ``Count<j>`` (24 bits, signed), ``Counter`` and the last-byte ``Checksum``
-    that the receiver decodes raw, PWM frames whose every signal but ``Counter`` and ``Checksum`` has a
-    source in ``pwm_out``. That is the study's DBC and every one :mod:`hil.dbcgen` generates.
+    Covered: standard 11-bit IDs, frames of at most 8 bytes that :func:`hil.protocol.compile_raw_codec`
+    compiles with little-endian signals; ENCODER frames of exactly ``Count<j>`` (24 bits, signed) for their
+    joints, a 4-bit ``Counter`` and the last-byte ``Checksum``, which the receiver decodes raw; PWM frames
+    of exactly ``Drive``, ``Cmp<j>`` and ``Dir<j>`` for their own joints (each unsigned, with its DBC range
+    inside its bits), ``Counter`` and the last-byte ``Checksum``. That is the study's DBC and every one
+    :mod:`hil.dbcgen` generates.
 
     Parameters
     ----------
@@ -128,8 +130,11 @@ def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Recei
     receiver : Receiver
         The node's receiver (its counter window per message, and whether it decodes a message raw).
     pwm_source : callable
-        PWM signal name -> its index in the ISR's ``pwm_out``, or ``None`` when it has none.
+        ``(PWM frame's index in pwm, signal name)`` -> the index in the ISR's ``pwm_out`` that the node
+        sends in that signal of that frame, or ``None`` when it sends none there.
     """
+    if any(not 0 <= f.frame_id <= 0x7FF or f.message.is_extended_frame for f in (*enc, *pwm)):
+        return None
     slots = max(len(f.joints) for f in enc)
     enc_counts = np.full((len(enc), slots, 4), -1, np.int64)
     enc_counter = np.zeros((len(enc), 3), np.int64)
@@ -154,14 +159,15 @@ def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Recei
     for i, frame in enumerate(pwm):
         m = frame.message
         fields = _little_fields(compile_raw_codec(m))
-        checksum = (8 * (m.length - 1), 0xFF, 0)
-        if fields is None or "Counter" not in fields or fields.get("Checksum") != checksum:
+        own = (f"{x}{j + 1}" for j in frame.joints for x in ("Cmp", "Dir"))
+        want = {"Counter", "Checksum", "Drive", *own}
+        if fields is None or set(fields) != want or fields["Checksum"] != (8 * (m.length - 1), 0xFF, 0):
             return None
         row = 0
         for s in m.signals:
             if s.name == "Checksum":
                 continue
-            source = SOURCE_COUNTER if s.name == "Counter" else pwm_source(s.name)
+            source = SOURCE_COUNTER if s.name == "Counter" else pwm_source(i, s.name)
             if source is None:
                 return None
             shift, mask, sign = fields[s.name]
@@ -278,10 +284,15 @@ def make_take(lay: NodeLayout, jump_limit: Sequence[int]) -> Callable:
         ``take(data, dlc, i, tick, expected, rx, counts) -> code`` (:data:`TAKE_CODES`, plus
         :data:`TAKE_COMPLETE` when the frame completed the period's sample): ``data`` the
         frame's payload (bytearray), ``dlc`` its DLC, ``i`` its row in ``rx``, ``tick`` the receiver's tick,
-        ``expected`` the period's counter (-1: unsynchronised), ``counts`` int64 per joint, moved in place.
+        ``expected`` the period index whose counter (mod 16) the frame must carry (negative: unsynchronised,
+        any counter), ``counts`` int64 per joint, moved in place.
     """
+    # A limit of 2**23 already accepts every move a 24-bit count can carry: larger ones (a joint without a
+    # speed bound, a huge velocity limit) are capped there, which changes no result and keeps int64 exact.
+    cap = 1 << (COUNT_BITS - 1)
     return _take_kernel(lay.enc_length.tobytes(), lay.enc_counts.tobytes(), lay.enc_counts.shape,
-                        lay.enc_counter.tobytes(), lay.id_bytes.tobytes(), tuple(int(v) for v in jump_limit))
+                        lay.enc_counter.tobytes(), lay.id_bytes.tobytes(),
+                        tuple(min(int(v), cap) for v in jump_limit))
 
 
 @cache
@@ -327,7 +338,7 @@ def _finish_kernel(isr, n_joints: int, pwm_length: bytes, pwm_fields: bytes, fie
                 out[b] = byte
                 crc = table[crc ^ byte]
             out[n - 1] = crc ^ 0xFF
-        if k < rec_dbg.shape[0]:
+        if 0 <= k < rec_dbg.shape[0]:
             for i in range(dbg.shape[0]):
                 rec_dbg[k, i] = dbg[i]
             for i in range(pwm.shape[0]):

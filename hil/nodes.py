@@ -254,7 +254,7 @@ class FirmwareNode:
     jump_limit : tuple of int
         Largest accepted change of each encoder count per elapsed period (:func:`encoder_jump_limits`).
     counts : list of int
-        The unbounded counts extended from the frames' 24-bit values, per joint.
+        The unbounded counts extended from the frames' 24-bit values, per joint (read-only: a copy).
     heard : bool
         Whether the last :meth:`step` accepted at least one ENCODER frame (the plant is alive, even when
         the sample was incomplete).
@@ -323,14 +323,14 @@ class FirmwareNode:
         """The unbounded counts extended from the frames' 24-bit values, per joint (a copy)."""
         return [int(c) for c in self._counts]
 
-    def _pwm_source(self, signal: str) -> int | None:
-        """The index in ``pwm_out`` of a PWM frame's signal (what :meth:`step` sends in it), or ``None``."""
+    def _pwm_source(self, frame: int, signal: str) -> int | None:
+        """The index in ``pwm_out`` that :meth:`_send_pwm` sends in ``signal`` of PWM frame ``frame`` (its
+        index in the protocol's PWM frames), or ``None``."""
         if signal == "Drive":
             return self._drive
-        for _, joints in self._tx_pwm:
-            for cmp_name, i_cmp, dir_name, i_dir in joints:
-                if signal in (cmp_name, dir_name):
-                    return i_cmp if signal == cmp_name else i_dir
+        for cmp_name, i_cmp, dir_name, i_dir in self._tx_pwm[frame][1]:
+            if signal in (cmp_name, dir_name):
+                return i_cmp if signal == cmp_name else i_dir
         return None
 
     def _setup_kernels(self, lay: nodekernel.NodeLayout) -> None:
@@ -453,6 +453,8 @@ class FirmwareNode:
         sync : bool
             Require the frames of period ``k``.
         """
+        if k < 0:
+            raise ValueError(f"k = {k!r}: a period index must be >= 0")
         self.rx.tick = k
         self.heard = False
         ok = self._period_compiled(k, timeout, sync) if self._kernels is not None else \
@@ -513,7 +515,12 @@ class FirmwareNode:
             self.sent[codec.message.name] += 1
 
     def _period_compiled(self, k: int, timeout: float, sync: bool) -> bool:
-        """:meth:`_period` through the compiled kernels (:mod:`hil.nodekernel`), frame for frame the same."""
+        """:meth:`_period` through the compiled kernels (:mod:`hil.nodekernel`), frame for frame the same.
+
+        One difference on a bus that fails: the kernel records the period and fills the PWM frames before
+        they are sent, so when a send raises the period is recorded (the reference records after sending).
+        The kernels hold the node's ISR and jump limits as built: to change either, build a new node.
+        """
         expected = k if sync else None
         if sync:
             self._rxs[:, nodekernel.RX_FRESH_COUNTER] = -1  # only frames of this period count
@@ -528,6 +535,7 @@ class FirmwareNode:
         if counter < 0:  # a pwm_out value outside its signal's range: the codec raises, naming it
             self._send_pwm(-counter - 1)
             return ok
+        counter = int(counter)  # a numpy integer when numba is disabled
         for codec, _ in self._tx_pwm:
             codec.counter = counter
             self.bus.send(codec.frame)

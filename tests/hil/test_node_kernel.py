@@ -11,6 +11,7 @@ frames, byte for byte.
 from __future__ import annotations
 
 import collections
+import math
 from functools import cache
 
 import can
@@ -60,7 +61,7 @@ def _firmware(name: str):
 
 
 FIRMWARES = ("pid-fixed", "smc-float", "dh3dof")
-LINK_SPEED = {"dh3dof": (1.0, 1.0, 1.0)}
+LINK_SPEED = {"dh3dof": (1.0, math.inf, 1.0)}  # joint 2 unchecked: its jump limit is 2**23
 
 
 def _pair(name: str) -> tuple[FirmwareNode, FirmwareNode]:
@@ -92,7 +93,8 @@ period = st.tuples(st.lists(move, min_size=3, max_size=3),
                    st.sampled_from(("all", "all", "none", "first", "last")),  # the genuine frames sent first
                    # the sender's counter step (unsynchronised: 0 repeats, 8 and more look stale)
                    st.sampled_from((1, 1, 1, 0, 2, 7, 8, 9, 15)),
-                   st.sampled_from((0, 0, 0, 1, 2, 7, 8, 9)))  # periods after it without frames
+                   st.sampled_from((0, 0, 0, 1, 2, 7, 8, 9)),  # periods after it without frames
+                   st.sampled_from((False,) * 7 + (True,)))  # this period in the other sync mode
 
 
 STILL = [(0, 0)] * 3
@@ -189,6 +191,7 @@ def _assert_same(ref: FirmwareNode, fast: FirmwareNode, k: int) -> None:
                  (fast.record_pwm, ref.record_pwm)):
         assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
     assert fast.bus.sent == ref.bus.sent, k
+    assert [c.counter for c, _ in fast._tx_pwm] == [c.counter for c, _ in ref._tx_pwm], k
 
 
 # Where both nodes' counts start (their state set alike): anywhere, or near the 24-bit wrap at +-2**23.
@@ -199,57 +202,76 @@ count = st.one_of(st.integers(-(1 << 30), 1 << 30), st.integers((1 << 23) - 2000
 @pytest.mark.parametrize("name", FIRMWARES)
 @settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(start=st.lists(count, min_size=3, max_size=3),
-       periods=st.lists(period, min_size=1, max_size=40), sync=st.booleans())
-@example(start=[(1 << 23) - 5, -(1 << 23) + 3, 0],  # the 24-bit wrap
-         periods=[([(0, 2), (0, -2), (0, 0)], [], "all", 1, 0)] * 4, sync=True)
+       periods=st.lists(period, min_size=1, max_size=40), sync=st.booleans(), await_first=st.booleans())
+@example(start=[(1 << 23) - 5, -(1 << 23) + 3, 0], await_first=False,  # the 24-bit wrap
+         periods=[([(0, 2), (0, -2), (0, 0)], [], "all", 1, 0, False)] * 4, sync=True)
 # a repeated counter 8 periods on (the window's end: accepted), then 7 on (repeated)
-@example(start=[0, 0, 0], sync=False,
-         periods=[(STILL, [], "all", 1, 7), (STILL, [], "all", 0, 6), (STILL, [], "all", 0, 0)])
-@example(start=[0, 0, 0], periods=[(STILL, [], "first", 1, 1), (STILL, [("previous", 1, 0)], "none", 1, 0)],
-         sync=False)  # 3 joints: the frames of one counter two periods apart are not a sample
-@example(start=[0, 0, 0], periods=[(STILL, [("counter", 1, 5)], "first", 1, 0)] * 2,
+@example(start=[0, 0, 0], sync=False, await_first=False,
+         periods=[(STILL, [], "all", 1, 7, False), (STILL, [], "all", 0, 6, False),
+                  (STILL, [], "all", 0, 0, False)])
+@example(start=[0, 0, 0], sync=False, await_first=True,  # 3 joints: one counter two periods apart: no sample
+         periods=[(STILL, [], "first", 1, 1, False), (STILL, [("previous", 1, 0)], "none", 1, 0, False)])
+@example(start=[0, 0, 0], periods=[(STILL, [("counter", 1, 5)], "first", 1, 0, False)] * 2, await_first=False,
          sync=False)  # 3 joints: frames of two counters in one period are not a sample
 def test_compiled_period_equals_the_interpreted_one(name: str, start: list[int], periods: list,
-                                                    sync: bool) -> None:
+                                                    sync: bool, await_first: bool) -> None:
     ref, fast = _pair(name)
     for node in (ref, fast):
         node._counts[:] = start[: node.n_joints]
     stream = Stream(name, start, ref.jump_limit)
     k = 0
-    for moves, actions, genuine, counter_step, idle in periods:
-        frames = stream.frames(k, moves, actions, genuine, counter_step, sync)
+    for moves, actions, genuine, counter_step, idle, flip in periods:
+        mode = sync != flip
+        frames = stream.frames(k, moves, actions, genuine, counter_step, mode)
         for node in (ref, fast):
             node.bus.queue.extend(_copy(m) for m in frames)
+            if await_first and k == 0:  # the first frame kept aside while waiting for the peer
+                assert node.await_peer(0.0 if not frames else 1.0) == bool(frames)
         for _ in range(1 + idle):
-            assert fast.step(k, 0.0, sync) == ref.step(k, 0.0, sync), k
+            assert fast.step(k, 0.0, mode) == ref.step(k, 0.0, mode), k
             _assert_same(ref, fast, k)
             # what a period left queued (frames after its complete sample) waits for the next, in both
             assert [bytes(m.data) for m in fast.bus.queue] == [bytes(m.data) for m in ref.bus.queue]
             k += 1
 
 
-def test_a_pwm_value_out_of_range_raises_as_the_codec_does() -> None:
-    """The compiled range check of the PWM signals hands the period to the codec, which names the value."""
+@pytest.mark.parametrize(("name", "joint"), [("pid-fixed", 0), ("dh3dof", 2)])
+def test_a_pwm_value_out_of_range_raises_as_the_codec_does(name: str, joint: int) -> None:
+    """The compiled range check of the PWM signals hands the period to the codec, which names the value
+    (the 3-joint arm's Cmp3 is in its second PWM frame: the first one is sent before the error)."""
     import numba
 
-    ref, fast = _pair("pid-fixed")
+    ref, fast = _pair(name)
+    i_cmp = 2 * joint  # pwm_out: cmp1, dir1, cmp2, ...
 
     @numba.njit
     def isr_out_of_range(sys_state, ctrl_state, gains, qposcnt, ok, pwm, dbg):
         pwm[:] = 0
-        pwm[0] = 70_000  # Cmp1 holds 0..65535
+        pwm[i_cmp] = 70_000  # a Cmp signal holds 0..65535
 
-    lay = nodekernel.layout(joint_frames(protocol_database(2), "ENCODER"),
-                            joint_frames(protocol_database(2), "PWM"), fast.rx, fast._pwm_source)
-    fast._kernels = (fast._kernels[0], nodekernel.make_finish(isr_out_of_range, 2, lay))
+    db = protocol_database(fast.n_joints)
+    lay = nodekernel.layout(joint_frames(db, "ENCODER"), joint_frames(db, "PWM"), fast.rx, fast._pwm_source)
+    fast._kernels = (fast._kernels[0], nodekernel.make_finish(isr_out_of_range, fast.n_joints, lay))
     ref.isr = isr_out_of_range
     errors = []
     for node in (ref, fast):
-        with pytest.raises(ValueError, match="Cmp1 = 70000") as exc:
+        with pytest.raises(ValueError, match=f"Cmp{joint + 1} = 70000") as exc:
             node.step(0, 0.0)
         errors.append(str(exc.value))
-    assert errors[0] == errors[1] and fast.bus.sent == ref.bus.sent == []
+    assert errors[0] == errors[1] and fast.bus.sent == ref.bus.sent
+    assert len(ref.bus.sent) == (joint == 2)  # PWM, then PWM2 raised
     assert not fast.record_pwm.any()  # the period was not recorded, as the reference records after the send
+
+
+def test_a_period_index_is_not_negative_and_huge_jump_limits_stay_compiled() -> None:
+    """A negative period would read as "unsynchronised" in the kernel: refused. A link rate so large that
+    its jump limit leaves int64 is capped at the 24-bit half range, which accepts the same moves."""
+    ref, fast = _pair("pid-fixed")
+    for node in (ref, fast):
+        with pytest.raises(ValueError, match="k = -1"):
+            node.step(-1, 0.0)
+    node = FirmwareNode(ListBus(), _firmware("pid-fixed"), link_speed=(1e20, 1e20))
+    assert node.compiled and node.jump_limit[0] > 1 << 63
 
 
 def test_the_kernels_cover_every_protocol_the_twin_generates() -> None:
