@@ -267,7 +267,17 @@ def test_the_table_is_written_whole_and_atomically(tmp_path: Path) -> None:
 # ---- running ---------------------------------------------------------------------------------------------
 
 
-def test_a_ctrl_c_that_library_code_swallowed_still_stops_the_campaign(tmp_path: Path, cluster) -> None:
+@pytest.fixture
+def ctrl_c_delivered():
+    """SIGINT as a terminal's foreground job gets it (Python's handler), whatever this process inherited:
+    a suite started in the background of a non-interactive shell inherits SIGINT ignored."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_a_ctrl_c_that_library_code_swallowed_still_stops_the_campaign(tmp_path: Path, cluster,
+                                                                       ctrl_c_delivered) -> None:
     """Ctrl-C after the first finished job, its KeyboardInterrupt caught on the way (as Python does with one
     raised in a ``__del__`` or a callback): the campaign stops at its next step, with that job saved."""
     def progress(line: str) -> None:
@@ -429,7 +439,8 @@ def test_campaign_command_needs_out_or_resume(argv: list[str], message: str) -> 
 
 
 _RUNNER = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal, even if started with it ignored
 from dsptwin.campaign_cli import register
 import argparse
 ap = argparse.ArgumentParser(prog="dsptwin")
