@@ -29,6 +29,7 @@ from hil.protocol import (
     PWM_ID,
     STATUS_ID,
     FrameCodec,
+    Receiver,
     frame_checksum,
     joint_frames,
     protocol_database,
@@ -281,8 +282,6 @@ def test_the_kernels_cover_every_protocol_the_twin_generates() -> None:
         fw_like._drive = 2 * n
         fw_like._tx_pwm = [(None, tuple((f"Cmp{j + 1}", 2 * j, f"Dir{j + 1}", 2 * j + 1) for j in f.joints))
                            for f in joint_frames(db, "PWM")]
-        from hil.protocol import Receiver
-
         enc = joint_frames(db, "ENCODER")
         rx = Receiver(db, accept=[f.name for f in enc])
         assert nodekernel.layout(enc, joint_frames(db, "PWM"), rx, fw_like._pwm_source) is not None, n
