@@ -1,10 +1,12 @@
-"""The firmware node's period, compiled: its ENCODER checks, the ISR and its PWM payloads in two kernels.
+"""The nodes' periods, compiled: the firmware's ENCODER checks, ISR and PWM payloads, and the plant's PWM
+checks, driver command, plant step and ENCODER payloads.
 
 A real-time tick in one process is the plant's sample out and the firmware's answer (:mod:`hil.pacing`):
 the receiver's checks of the ENCODER frames, the ISR and the packing of the PWM frames. Interpreted, that
 answer is most of the tick, and a longer tick catches more of the host's stalls. These kernels are the same
-rules compiled, for the frames of each period; everything else a node receives (CLEAR_FAULT, frames of
-other nodes, unknown IDs, frames of the wrong format) still goes through :class:`hil.protocol.Receiver`.
+rules compiled, for the frames of each period; everything else a node receives (CLEAR_FAULT, STATUS,
+frames of other nodes, unknown IDs, frames of the wrong format) still goes through
+:class:`hil.protocol.Receiver`.
 
 - :func:`make_take`: one ENCODER frame, by :meth:`hil.protocol.Receiver.check`'s rules in its order (DLC,
   checksum, counter: repeated, late, stale; then the node's plausibility check of the counts, and only then
@@ -12,6 +14,12 @@ other nodes, unknown IDs, frames of the wrong format) still goes through :class:
   joint's count extended from its 24 bits, the frame marked fresh for the period's sample.
 - :func:`make_finish`: the period's end (:meth:`hil.nodes.FirmwareNode._period`): the sample, the ISR, the
   PWM payloads with their checksums, the record.
+- The plant node (:class:`hil.nodes.PlantNode`) prepares each sample in the slack after the tick; its
+  kernels shorten that preparation, which otherwise delays the next tick when the host stalls it:
+  :func:`make_pwm_take` checks one PWM frame by the same receiver rules and the plant's content check
+  (``compare``, ``drive``) and takes its command; :func:`make_drive` sets the driver's state for the
+  period (the strongest of the frames', or the safe state after the command timeout) and steps the plant;
+  :func:`make_encode` writes the next sample's ENCODER payloads as the codec does.
 
 :class:`hil.protocol.Receiver` and :class:`hil.protocol.FrameCodec` are the reference. The kernels are their
 compiled twin, as the C firmware is the Python one's, and ``tests/hil/test_node_kernel.py`` proves them
@@ -19,15 +27,16 @@ equal: random streams of frames (corrupted, repeated, late, stale, jumping, fore
 kind, with the same counters, counts, ISR state and frame bytes after every period. :func:`layout` says
 which protocols the kernels cover; a node on any other falls back to the reference.
 
-State (``rx``, int64 ``[frames, RX_COLUMNS]``, one row per ENCODER frame of the protocol): the last accepted
-counter (-1: none yet), its tick, the counter window (:meth:`hil.protocol.Receiver.counter_window`, capped
-at :data:`NO_RESYNC`), and the tick and counter of the frame accepted for the period's sample (-1: none).
+State (``rx``, int64 ``[frames, RX_COLUMNS]``, one row per frame the node takes: ENCODER for the firmware,
+PWM for the plant): the last accepted counter (-1: none yet), its tick, the counter window
+(:meth:`hil.protocol.Receiver.counter_window`, capped at :data:`NO_RESYNC`), and (firmware) the tick and
+counter of the frame accepted for the period's sample (-1: none).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -51,9 +60,12 @@ NO_RESYNC = 1 << 62
 """The counter window of a message that never resyncs (:meth:`hil.protocol.Receiver.counter_window`
 ``inf``): longer than any run's ticks."""
 
-TAKE_CODES = ("ok", "dlc", "checksum", "repeated", "late", "stale", "implausible")
-"""What :func:`make_take`'s kernel returns, by code: accepted, or the rejection reason of
+RECEIVE_CODES = ("ok", "dlc", "checksum", "repeated", "late", "stale")
+"""The receiver's rules every take applies first, by code: accepted so far, or the rejection reason of
 :data:`hil.protocol.REASONS` it counts."""
+
+TAKE_CODES = (*RECEIVE_CODES, "implausible")
+"""What :func:`make_take`'s kernel returns, by code: accepted, or the rejection reason it counts."""
 
 TAKE_COMPLETE = 16
 """Added to :func:`make_take`'s code when the accepted frame completed the period's sample (every ENCODER
@@ -73,8 +85,9 @@ class NodeLayout:
 
     Attributes
     ----------
-    enc_ids : tuple of int
-        The ENCODER frame IDs, in the protocol's order (the rows of the ``rx`` state).
+    enc_ids, pwm_ids : tuple of int
+        The ENCODER and the PWM frame IDs, in the protocol's order (the rows of the ``rx`` state of the
+        firmware node and of the plant node).
     enc_length : ndarray
         int64 ``[frames]``: each ENCODER frame's payload bytes.
     enc_counts : ndarray
@@ -93,6 +106,7 @@ class NodeLayout:
     """
 
     enc_ids: tuple[int, ...]
+    pwm_ids: tuple[int, ...]
     enc_length: np.ndarray
     enc_counts: np.ndarray
     enc_counter: np.ndarray
@@ -135,13 +149,16 @@ def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Recei
     """
     if any(not 0 <= f.frame_id <= 0x7FF or f.message.is_extended_frame for f in (*enc, *pwm)):
         return None
+    accepted = [f.name for f in (*enc, *pwm) if f.name in receiver.compiled]
+    if not accepted or any(receiver.compiled[name] is None for name in accepted):
+        return None  # the kernels read raw values, as the receiver decodes the frames it acts on
     slots = max(len(f.joints) for f in enc)
     enc_counts = np.full((len(enc), slots, 4), -1, np.int64)
     enc_counter = np.zeros((len(enc), 3), np.int64)
     for i, frame in enumerate(enc):
         m = frame.message
         fields = _little_fields(compile_raw_codec(m))
-        if fields is None or receiver.compiled.get(m.name) is None:
+        if fields is None:
             return None
         want = {"Counter", "Checksum", *(f"Count{j + 1}" for j in frame.joints)}
         if set(fields) != want or fields["Checksum"] != (8 * (m.length - 1), 0xFF, 0):
@@ -183,17 +200,18 @@ def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Recei
             row += 1
     ids = [f.frame_id for f in (*enc, *pwm)]
     return NodeLayout(
-        enc_ids=tuple(f.frame_id for f in enc),
+        enc_ids=tuple(f.frame_id for f in enc), pwm_ids=tuple(f.frame_id for f in pwm),
         enc_length=np.array([f.message.length for f in enc], np.int64),
         enc_counts=enc_counts, enc_counter=enc_counter,
         pwm_length=np.array([f.message.length for f in pwm], np.int64), pwm_fields=pwm_fields,
         id_bytes=np.array([(i & 0xFF, i >> 8) for i in ids], np.int64))
 
 
-def new_rx_state(lay: NodeLayout, receiver: Receiver) -> np.ndarray:
-    """Power-up ``rx`` state: nothing accepted yet, each frame's counter window from ``receiver``."""
-    rx = np.full((len(lay.enc_ids), RX_COLUMNS), -1, np.int64)
-    for i, fid in enumerate(lay.enc_ids):
+def new_rx_state(frame_ids: Sequence[int], receiver: Receiver) -> np.ndarray:
+    """Power-up ``rx`` state of the frames ``frame_ids`` (a node's :attr:`NodeLayout.enc_ids` or
+    :attr:`NodeLayout.pwm_ids`): nothing accepted yet, each frame's counter window from ``receiver``."""
+    rx = np.full((len(frame_ids), RX_COLUMNS), -1, np.int64)
+    for i, fid in enumerate(frame_ids):
         w = receiver.counter_window(fid)
         rx[i, RX_WINDOW] = NO_RESYNC if w >= NO_RESYNC else int(w)
     rx[:, RX_LAST_TICK] = 0
@@ -204,6 +222,55 @@ def new_rx_state(lay: NodeLayout, receiver: Receiver) -> np.ndarray:
 def _field(x, shift, mask, sign):
     """A signal's raw value in the payload's read ``x`` (:class:`hil.protocol.RawCodec`'s rule)."""
     return (((x >> shift) & mask) ^ sign) - sign
+
+
+@kernel
+def _receive(data, dlc, n, id_lo, id_hi, table, counter_field, rx_row, tick, expected):
+    """:meth:`hil.protocol.Receiver.check`'s rules up to the node's own check, for one frame of ``n`` bytes
+    whose ID has the checksum bytes ``id_lo, id_hi``: DLC and length, checksum, counter (repeated, late,
+    stale) against the frame's ``rx`` row. Returns ``(code, x, c, periods)``: the code of
+    :data:`RECEIVE_CODES`, and when accepted so far, the payload's little-endian read, its counter and the
+    periods since the frame's last accepted one (the validators' ``periods``)."""
+    if dlc != n or len(data) != n:
+        return 1, 0, 0, 0
+    crc = 0xFF
+    crc = table[crc ^ id_lo]
+    crc = table[crc ^ id_hi]
+    for b in range(n - 1):
+        crc = table[crc ^ data[b]]
+    if (crc ^ 0xFF) != data[n - 1]:
+        return 2, 0, 0, 0
+    x = 0  # the payload's little-endian read (bit 63 wraps to the sign; no field reads it as such)
+    for b in range(n):
+        x |= np.int64(data[b]) << (8 * b)
+    c = _field(x, counter_field[0], counter_field[1], counter_field[2])
+    last = rx_row[RX_LAST_COUNTER]
+    has = last >= 0
+    since = tick - rx_row[RX_LAST_TICK] if has else tick + 1
+    recent = has and since < rx_row[RX_WINDOW]
+    if recent and c == last:
+        return 3, x, c, 0
+    if expected >= 0:
+        if c != expected % COUNTER_MOD:
+            return 4, x, c, 0
+    elif recent and (c - last) % COUNTER_MOD >= COUNTER_MOD // 2:
+        return 5, x, c, 0
+    step = (c - (last if has else -1)) % COUNTER_MOD
+    return 0, x, c, max(since, step, 1)
+
+
+@kernel
+def _seal(out, x, n, id_lo, id_hi, table):
+    """Write the payload ``x`` (little-endian, its last byte left for the checksum) into ``out`` and the
+    checksum over the ID's bytes ``id_lo, id_hi`` and the payload into its last byte."""
+    crc = 0xFF
+    crc = table[crc ^ id_lo]
+    crc = table[crc ^ id_hi]
+    for b in range(n - 1):
+        byte = (x >> (8 * b)) & 0xFF
+        out[b] = byte
+        crc = table[crc ^ byte]
+    out[n - 1] = crc ^ 0xFF
 
 
 @cache
@@ -217,38 +284,14 @@ def _take_kernel(enc_length: bytes, enc_counts: bytes, counts_shape: tuple, enc_
     table = _crc_table()
     slots = fields.shape[1]
     half, wrap = 1 << (COUNT_BITS - 1), (1 << COUNT_BITS) - 1
-    c_ok, c_dlc, c_crc, c_rep, c_late, c_stale, c_jump = range(len(TAKE_CODES))
-    mod, half_mod = COUNTER_MOD, COUNTER_MOD // 2
+    c_ok, c_jump = 0, TAKE_CODES.index("implausible")
     complete = TAKE_COMPLETE
 
     def take(data, dlc, i, tick, expected, rx, counts):
-        n = lengths[i]
-        if dlc != n or len(data) != n:
-            return c_dlc
-        crc = 0xFF
-        crc = table[crc ^ idb[i, 0]]
-        crc = table[crc ^ idb[i, 1]]
-        for b in range(n - 1):
-            crc = table[crc ^ data[b]]
-        if (crc ^ 0xFF) != data[n - 1]:
-            return c_crc
-        x = 0  # the payload's little-endian read (bit 63 wraps to the sign; no field reads it as such)
-        for b in range(n):
-            x |= np.int64(data[b]) << (8 * b)
-        c = _field(x, counter_f[i, 0], counter_f[i, 1], counter_f[i, 2])
-        last = rx[i, RX_LAST_COUNTER]
-        has = last >= 0
-        since = tick - rx[i, RX_LAST_TICK] if has else tick + 1
-        recent = has and since < rx[i, RX_WINDOW]
-        if recent and c == last:
-            return c_rep
-        if expected >= 0:
-            if c != expected % mod:
-                return c_late
-        elif recent and (c - last) % mod >= half_mod:
-            return c_stale
-        step = (c - (last if has else -1)) % mod
-        periods = max(since, step, 1)
+        code, x, c, periods = _receive(data, dlc, lengths[i], idb[i, 0], idb[i, 1], table, counter_f[i],
+                                       rx[i], tick, expected)
+        if code != c_ok:
+            return code
         for apply in (False, True):  # check every joint of the frame, then move them (the slot taken)
             if apply:
                 rx[i, RX_LAST_COUNTER] = c
@@ -328,16 +371,7 @@ def _finish_kernel(isr, n_joints: int, pwm_length: bytes, pwm_fields: bytes, fie
                 if source != SOURCE_COUNTER and (v < fields[f, s, 3] or v > fields[f, s, 4]):
                     return -counter - 1  # out of its DBC range: the reference codec says which (hil.nodes)
                 x |= (v & fields[f, s, 2]) << fields[f, s, 1]
-            out = payloads[f]
-            n = lengths[f]
-            crc = 0xFF
-            crc = table[crc ^ idb[n_enc + f, 0]]
-            crc = table[crc ^ idb[n_enc + f, 1]]
-            for b in range(n - 1):
-                byte = (x >> (8 * b)) & 0xFF
-                out[b] = byte
-                crc = table[crc ^ byte]
-            out[n - 1] = crc ^ 0xFF
+            _seal(payloads[f], x, lengths[f], idb[n_enc + f, 0], idb[n_enc + f, 1], table)
         if 0 <= k < rec_dbg.shape[0]:
             for i in range(dbg.shape[0]):
                 rec_dbg[k, i] = dbg[i]
@@ -364,3 +398,200 @@ def make_finish(isr: Callable, n_joints: int, lay: NodeLayout) -> Callable:
     return _finish_kernel(isr, n_joints, lay.pwm_length.tobytes(), lay.pwm_fields.tobytes(),
                           lay.pwm_fields.shape, lay.id_bytes.tobytes(), len(lay.enc_ids))
 
+
+
+# ------------------------------------------------------------------------------------------------------
+# The plant node's period (hil.nodes.PlantNode): its PWM checks, the driver's command and the plant step,
+# and its ENCODER payloads.
+
+PWM_TAKE_CODES = (*RECEIVE_CODES, "compare", "drive")
+"""What :func:`make_pwm_take`'s kernel returns, by code: accepted, or the rejection reason it counts (the
+plant node's validators: a compare value above TBPRD, a driver state the driver does not have)."""
+
+
+def _pwm_counter_fields(lay: NodeLayout) -> np.ndarray:
+    """``(shift, mask, sign)`` of each PWM frame's ``Counter`` (unsigned: :func:`layout`)."""
+    out = np.zeros((len(lay.pwm_ids), 3), np.int64)
+    for f in range(len(lay.pwm_ids)):
+        row = lay.pwm_fields[f, lay.pwm_fields[f, :, 0] == SOURCE_COUNTER][0]
+        out[f] = (row[1], row[2], 0)
+    return out
+
+
+@cache
+def _pwm_take_kernel(pwm_length: bytes, pwm_fields: bytes, fields_shape: tuple, pwm_counter: bytes,
+                     id_bytes: bytes, n_enc: int, tbprd: int, drive_index: int, is_cmp: bytes,
+                     drive_valid: bytes):
+    lengths = np.frombuffer(pwm_length, np.int64).copy()
+    fields = np.frombuffer(pwm_fields, np.int64).reshape(fields_shape).copy()
+    counter_f = np.frombuffer(pwm_counter, np.int64).reshape(-1, 3).copy()
+    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
+    cmp_at = np.frombuffer(is_cmp, np.int64).copy()
+    valid = np.frombuffer(drive_valid, np.int64).copy()
+    table = _crc_table()
+    n_pwm, n_fields = fields.shape[0], fields.shape[1]
+    c_ok, c_compare, c_drive = 0, PWM_TAKE_CODES.index("compare"), PWM_TAKE_CODES.index("drive")
+    complete = TAKE_COMPLETE
+
+    def take(data, dlc, i, tick, expected, rx, cmd, got):
+        code, x, c, periods = _receive(data, dlc, lengths[i], idb[n_enc + i, 0], idb[n_enc + i, 1], table,
+                                       counter_f[i], rx[i], tick, expected)
+        if code != c_ok:
+            return code
+        drive = -1
+        for s in range(n_fields):  # the validator: every compare value first, then the driver state
+            source = fields[i, s, 0]
+            if source < 0:
+                continue
+            v = _field(x, fields[i, s, 1], fields[i, s, 2], 0)
+            if source == drive_index:
+                drive = v
+            elif cmp_at[source] and v > tbprd:
+                return c_compare
+        if drive < 0 or drive >= valid.shape[0] or not valid[drive]:
+            return c_drive
+        rx[i, RX_LAST_COUNTER] = c
+        rx[i, RX_LAST_TICK] = tick
+        for s in range(n_fields):
+            source = fields[i, s, 0]
+            if source >= 0 and source != drive_index:
+                cmd[source] = _field(x, fields[i, s, 1], fields[i, s, 2], 0)
+        got[i] = drive
+        for f in range(n_pwm):
+            if got[f] < 0:
+                return c_ok
+        return c_ok + complete
+
+    return closure_kernel(take)
+
+
+def make_pwm_take(lay: NodeLayout, tbprd: int, drive_index: int, cmp_indices: Sequence[int],
+                  drives: Sequence[int]) -> Callable:
+    """The compiled check and take of one PWM frame by the plant node.
+
+    Parameters
+    ----------
+    lay : NodeLayout
+        The protocol (:func:`layout`, with the plant's ``pwm_out`` indices as sources).
+    tbprd : int
+        The firmware's ePWM period: a larger compare value is refused (``compare``).
+    drive_index : int
+        The index of the driver state in ``pwm_out``.
+    cmp_indices : sequence of int
+        The indices of the compare values in ``pwm_out``.
+    drives : sequence of int
+        The driver states the driver has (another is refused: ``drive``).
+
+    Returns
+    -------
+    callable
+        ``take(data, dlc, i, tick, expected, rx, cmd, got) -> code`` (:data:`PWM_TAKE_CODES`, plus
+        :data:`TAKE_COMPLETE` when every PWM frame was accepted in the period): ``i`` the frame's row in
+        ``rx``, ``expected`` as :func:`make_take`'s; when accepted, its compare values and direction pins
+        are written into ``cmd`` (``pwm_out`` layout) and its driver state into ``got[i]`` (-1: no frame of
+        that row accepted this period).
+    """
+    is_cmp = np.zeros(max(int(lay.pwm_fields[:, :, 0].max()), *cmp_indices) + 1, np.int64)
+    is_cmp[list(cmp_indices)] = 1
+    valid = np.zeros(max(drives) + 1, np.int64)
+    valid[list(drives)] = 1
+    return _pwm_take_kernel(lay.pwm_length.tobytes(), lay.pwm_fields.tobytes(), lay.pwm_fields.shape,
+                            _pwm_counter_fields(lay).tobytes(), lay.id_bytes.tobytes(), len(lay.enc_ids),
+                            int(tbprd), int(drive_index), is_cmp.tobytes(), valid.tobytes())
+
+
+@cache
+def _drive_kernel(plant_step, n_pwm: int, drive_index: int, rank: tuple[int, ...]):
+    ranks = np.array(rank, np.int64)
+
+    def drive(got, rx, k, cmd_timeout, safe_drive, cmd, out, record_drive, state, coef, work, pdir,
+              inv_tbprd, counts):
+        best = -1  # the strongest driver state among the period's frames (brake over coast over drive)
+        for f in range(n_pwm):
+            g = got[f]
+            if g >= 0 and (best < 0 or ranks[g] > ranks[best]):
+                best = g
+        if best >= 0:
+            cmd[drive_index] = best
+        lost = 0
+        for f in range(n_pwm):
+            last = rx[f, RX_LAST_TICK] if rx[f, RX_LAST_COUNTER] >= 0 else -1
+            if k - last > cmd_timeout:
+                lost |= 1 << f
+        for i in range(cmd.shape[0]):
+            out[i] = cmd[i]
+        if lost:
+            out[drive_index] = safe_drive
+        if 0 <= k < record_drive.shape[0]:
+            record_drive[k] = out[drive_index]
+        plant_step(state, coef, work, pdir, out, inv_tbprd, counts)
+        return 2 * lost + (best >= 0)
+
+    return closure_kernel(drive)
+
+
+def make_drive(plant_step: Callable, lay: NodeLayout, drive_index: int, rank: Mapping[int, int]) -> Callable:
+    """The compiled rest of the plant node's period: the driver's command and the plant step.
+
+    Parameters
+    ----------
+    plant_step : kernel
+        The plant's step (:class:`hil.loop.LoopPlant`).
+    lay : NodeLayout
+        The protocol.
+    drive_index : int
+        The index of the driver state in ``pwm_out``.
+    rank : mapping of int to int
+        Per driver state its strength: the strongest of a period's frames is commanded.
+
+    Returns
+    -------
+    callable
+        ``drive(got, rx, k, cmd_timeout, safe_drive, cmd, out, record_drive, state, coef, work, pdir,
+        inv_tbprd, counts) -> 2 * lost + heard``: the driver state of the period's frames into ``cmd``;
+        ``lost``, the bit mask of the PWM frames whose last accepted one is more than ``cmd_timeout``
+        periods before ``k`` (the driver then applies ``safe_drive``); ``heard``, whether any frame was
+        accepted; ``out`` gets what the plant steps on, recorded in ``record_drive[k]`` when inside it.
+    """
+    ranks = [-1] * (max(rank) + 1)
+    for state, r in rank.items():
+        ranks[state] = r
+    return _drive_kernel(plant_step, len(lay.pwm_ids), int(drive_index), tuple(ranks))
+
+
+@cache
+def _encode_kernel(enc_length: bytes, enc_counts: bytes, counts_shape: tuple, enc_counter: bytes,
+                   id_bytes: bytes):
+    lengths = np.frombuffer(enc_length, np.int64).copy()
+    fields = np.frombuffer(enc_counts, np.int64).reshape(counts_shape).copy()
+    counter_f = np.frombuffer(enc_counter, np.int64).reshape(-1, 3).copy()
+    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
+    table = _crc_table()
+    n_enc, slots = fields.shape[0], fields.shape[1]
+
+    def encode(counts, k, payloads):
+        counter = k % COUNTER_MOD
+        for f in range(n_enc):
+            x = (counter & counter_f[f, 1]) << counter_f[f, 0]
+            for s in range(slots):
+                j = fields[f, s, 0]
+                if j >= 0:
+                    x |= (counts[j] & fields[f, s, 2]) << fields[f, s, 1]  # the low 24 bits, two's complement
+            _seal(payloads[f], x, lengths[f], idb[f, 0], idb[f, 1], table)
+        return counter
+
+    return closure_kernel(encode)
+
+
+def make_encode(lay: NodeLayout) -> Callable:
+    """The compiled ENCODER payloads of a period, as :class:`hil.protocol.FrameCodec` encodes them.
+
+    Returns
+    -------
+    callable
+        ``encode(counts, k, payloads) -> counter``: each frame's counts (int64 per joint, their low 24 bits)
+        and the counter of period ``k`` (returned) with the checksum, written into ``payloads`` (a tuple of
+        the ENCODER frames' data, uint8 views, in place).
+    """
+    return _encode_kernel(lay.enc_length.tobytes(), lay.enc_counts.tobytes(), lay.enc_counts.shape,
+                          lay.enc_counter.tobytes(), lay.id_bytes.tobytes())

@@ -18,7 +18,9 @@ its own clock) only repeated and stale counters are rejected.
 The firmware node runs its ENCODER frames' checks, the ISR and the PWM payloads of each period through
 the compiled kernels of :mod:`hil.nodekernel` when they cover the protocol (``compiled``): the receiver's
 rules and the codec's bytes, proven equal to the interpreted path (:meth:`FirmwareNode._period`, the
-reference) by ``tests/hil/test_node_kernel.py``, in about half a real-time tick's time.
+reference) by ``tests/hil/test_node_kernel.py``, in about half a real-time tick's time. The plant node
+runs its PWM frames' checks, the driver's command and timeout, the plant step and its ENCODER payloads the
+same way (:meth:`PlantNode.step`'s interpreted path is the reference).
 
 Each node checks the content of a frame through its receiver's validators, before the frame takes its
 counter slot (so a refused frame leaves the slot to the genuine frame of the period): the plant refuses a
@@ -216,6 +218,27 @@ def _pwm_signals(frame: JointFrame, pwm: Layout) -> tuple[tuple[str, int, str, i
                  for j in frame.joints)
 
 
+def _check_compiled(compiled: object) -> None:
+    if compiled not in (None, True, False):
+        raise ValueError(f"compiled = {compiled!r}: allowed None (when covered), True, False")
+
+
+def _not_covered() -> ValueError:
+    return ValueError("compiled = True: the compiled period does not cover this protocol "
+                      "(hil.nodekernel.layout); use compiled = None or False")
+
+
+def _pwm_index(joints: tuple[tuple[str, int, str, int], ...], drive: int, signal: str) -> int | None:
+    """The index in ``pwm_out`` of ``signal`` of a PWM frame of ``joints`` (:func:`_pwm_signals`), whose
+    driver state is at ``drive``; ``None`` for another signal."""
+    if signal == "Drive":
+        return drive
+    for cmp_name, i_cmp, dir_name, i_dir in joints:
+        if signal in (cmp_name, dir_name):
+            return i_cmp if signal == cmp_name else i_dir
+    return None
+
+
 def _check_joints(frames: Sequence[JointFrame], n: int, what: str) -> None:
     carried = sum(len(f.joints) for f in frames)
     if carried != n:
@@ -263,8 +286,7 @@ class FirmwareNode:
     def __init__(self, bus: can.BusABC, fw: Firmware, gains: np.ndarray | None = None, n_record: int = 0,
                  status_period_ticks: int = 100, dt: float = 1e-3,
                  link_speed: Sequence[float] | None = None, compiled: bool | None = None) -> None:
-        if compiled not in (None, True, False):
-            raise ValueError(f"compiled = {compiled!r}: allowed None (when covered), True, False")
+        _check_compiled(compiled)
         if not (isinstance(status_period_ticks, int) and status_period_ticks >= 1):
             raise ValueError(f"status_period_ticks = {status_period_ticks!r}: must be an integer >= 1")
         n = fw.n_joints
@@ -306,8 +328,7 @@ class FirmwareNode:
         if lay is not None:
             self._setup_kernels(lay)
         elif compiled is True:
-            raise ValueError("compiled = True: the compiled period does not cover this protocol "
-                             "(hil.nodekernel.layout); use compiled = None or False")
+            raise _not_covered()
         # Compile the ISR for these argument types now, on scratch state: a first-call JIT inside the
         # loop would stall it for seconds (minutes in an emulated VM) and the peer would time out.
         self.isr(self.sys_state.copy(), self.ctrl_state.copy(), self.gains, np.zeros(n, np.int64), True,
@@ -326,17 +347,12 @@ class FirmwareNode:
     def _pwm_source(self, frame: int, signal: str) -> int | None:
         """The index in ``pwm_out`` that :meth:`_send_pwm` sends in ``signal`` of PWM frame ``frame`` (its
         index in the protocol's PWM frames), or ``None``."""
-        if signal == "Drive":
-            return self._drive
-        for cmp_name, i_cmp, dir_name, i_dir in self._tx_pwm[frame][1]:
-            if signal in (cmp_name, dir_name):
-                return i_cmp if signal == cmp_name else i_dir
-        return None
+        return _pwm_index(self._tx_pwm[frame][1], self._drive, signal)
 
     def _setup_kernels(self, lay: nodekernel.NodeLayout) -> None:
         """Build the compiled period (its state beside the reference's) and compile it now, on scratch
         state, for the same reason as the ISR below."""
-        self._rxs = nodekernel.new_rx_state(lay, self.rx)
+        self._rxs = nodekernel.new_rx_state(lay.enc_ids, self.rx)
         self._enc_row = {fid: i for i, fid in enumerate(lay.enc_ids)}
         names = {f: self.rx.db.get_message_by_frame_id(f).name for f in lay.enc_ids}
         self._enc_stats = [self.rx.stats[names[f]] for f in lay.enc_ids]
@@ -583,6 +599,11 @@ class PlantNode:
         The board the firmware is built for (``fw.io.board``), checked against the plant's joints and
         encoders; default the study's for a :class:`PlantParams`, the board of the arm's file for an
         :class:`ArmModel`.
+    compiled : bool, optional
+        Run each period's PWM checks, command, plant step and ENCODER payloads through the compiled kernels
+        of :mod:`hil.nodekernel` (the same frames, counters and state as the interpreted receiver and
+        codecs, proven by tests): ``None`` (default) when they cover the protocol, ``True`` always
+        (ValueError when they do not), ``False`` never.
 
     Attributes
     ----------
@@ -595,7 +616,9 @@ class PlantNode:
 
     def __init__(self, bus: can.BusABC, params: PlantParams | ArmModel, tbprd: int, n_record: int = 0,
                  cmd_timeout_ticks: int = 20, sensor_faults: SensorFaults | None = None,
-                 safe_state: str = DEFAULT_SAFE_STATE, board: Board | None = None) -> None:
+                 safe_state: str = DEFAULT_SAFE_STATE, board: Board | None = None,
+                 compiled: bool | None = None) -> None:
+        _check_compiled(compiled)
         if not (isinstance(tbprd, int | np.integer) and 1 <= tbprd <= 0xFFFF):
             raise ValueError(f"tbprd = {tbprd!r}: must be an integer in 1..65535")
         if not (isinstance(cmd_timeout_ticks, int) and cmd_timeout_ticks >= 1):
@@ -646,9 +669,40 @@ class PlantNode:
         self.record_counts = np.zeros((n_record, n), np.int64)
         self.record_drive = np.zeros(n_record, np.int64)
         self._k = 0
+        self._kernels = None
+        source = lambda frame, signal: _pwm_index(self._pwm[pwm[frame].frame_id], self._drive, signal)  # noqa: E731
+        lay = nodekernel.layout(enc, pwm, self.rx, source) if compiled is not False else None
+        if lay is not None:
+            self._setup_kernels(lay)
+        elif compiled is True:
+            raise _not_covered()
         # Compile the plant step for these argument types now, on scratch state (see FirmwareNode).
         self.plant.step(self.state.copy(), self.plant.coef, self.work.copy(), self._pdir.copy(),
                         self._out.copy(), self.inv_tbprd, self.counts.copy())
+
+    @property
+    def compiled(self) -> bool:
+        """Whether each period runs through the compiled kernels (:mod:`hil.nodekernel`)."""
+        return self._kernels is not None
+
+    def _setup_kernels(self, lay: nodekernel.NodeLayout) -> None:
+        """Build the compiled period (its state beside the reference's) and compile it now, on scratch
+        state (see FirmwareNode)."""
+        self._rxs = nodekernel.new_rx_state(lay.pwm_ids, self.rx)
+        self._pwm_row = {fid: i for i, fid in enumerate(lay.pwm_ids)}
+        self._pwm_stats = [self.rx.stats[self._pwm_name[fid]] for fid in lay.pwm_ids]
+        self._got = np.full(len(lay.pwm_ids), -1, np.int64)
+        self._enc_payloads = tuple(np.frombuffer(codec.frame.data, np.uint8) for codec, _ in self._tx_enc)
+        take = nodekernel.make_pwm_take(lay, self.tbprd, self._drive, self._cmp, tuple(DRIVE_NAMES))
+        drive = nodekernel.make_drive(self.plant.step, lay, self._drive, _DRIVE_RANK)
+        encode = nodekernel.make_encode(lay)
+        n = int(lay.pwm_length[0])
+        take(bytearray(n), n, 0, 0, -1, self._rxs.copy(), self.command.copy(), self._got.copy())
+        drive(self._got.copy(), self._rxs.copy(), 0, self.cmd_timeout, self.safe_drive, self.command.copy(),
+              self._out.copy(), self.record_drive[:0], self.state.copy(), self.plant.coef, self.work.copy(),
+              self._pdir.copy(), self.inv_tbprd, self.counts.copy())
+        encode(self.counts.copy(), 0, tuple(p.copy() for p in self._enc_payloads))
+        self._kernels = (take, drive, encode)
 
     @property
     def drive(self) -> int:
@@ -704,8 +758,14 @@ class PlantNode:
         """Encode the ENCODER frames of period ``k`` (counts after step ``k - 1``) for :meth:`publish`;
         record the true angles. Call once per period, after step ``k - 1`` (before the first period: 0)."""
         c = self.counts if self.sensor_faults is None else self.sensor_faults.apply(k * self.dt, self.counts)
-        for i, (codec, joints) in enumerate(self._tx_enc):
-            self._sample[i] = codec.encode(counter=k, **{name: to_s24(c[j]) for j, name in joints})
+        if self._kernels is not None:
+            counter = int(self._kernels[2](c, k, self._enc_payloads))
+            for i, (codec, _) in enumerate(self._tx_enc):
+                codec.counter = counter
+                self._sample[i] = codec.frame
+        else:
+            for i, (codec, joints) in enumerate(self._tx_enc):
+                self._sample[i] = codec.encode(counter=k, **{name: to_s24(c[j]) for j, name in joints})
         self._prepared = True
         if k < self.record_q.shape[0]:
             self.record_q[k] = self.state[:self.n_joints]  # both plants keep the link angles first
@@ -728,9 +788,13 @@ class PlantNode:
 
         Returns whether every PWM frame of the period arrived.
         """
+        if k < 0:
+            raise ValueError(f"k = {k!r}: a period index must be >= 0")
         self._k = k
         self.rx.tick = k
         self.heard = False
+        if self._kernels is not None:
+            return self._step_compiled(k, timeout, sync)
         got: dict[int, int] = {}  # PWM frame ID -> its Drive, for the frames accepted in this period
         cmd = self.command
 
@@ -755,13 +819,8 @@ class PlantNode:
         if got:
             self.heard = True
             cmd[self._drive] = max(got.values(), key=_DRIVE_RANK.__getitem__)
-        lost = [self._pwm_name[fid] for fid, t in self.last_cmd_tick.items() if k - t > self.cmd_timeout]
-        if lost and not self.timed_out:
-            self.timed_out = True
-            self.events.append({"t": k * self.dt, "tick": k, "event": "command_timeout", "frames": lost})
-        elif not lost and self.timed_out:
-            self.timed_out = False
-            self.events.append({"t": k * self.dt, "tick": k, "event": "command_restored"})
+        self._timeouts(k, [self._pwm_name[fid] for fid, t in self.last_cmd_tick.items()
+                           if k - t > self.cmd_timeout])
         out = self._out
         out[:] = cmd
         if self.timed_out:
@@ -769,4 +828,53 @@ class PlantNode:
         if k < self.record_drive.shape[0]:
             self.record_drive[k] = out[self._drive]
         self.plant.step(self.state, self.plant.coef, self.work, self._pdir, out, self.inv_tbprd, self.counts)
+        return complete
+
+    def _timeouts(self, k: int, lost: list[str]) -> None:
+        """The driver's command timeout after period ``k``'s frames: ``lost``, the PWM frames not heard for
+        longer than it (entered on the first, left when none is)."""
+        if lost and not self.timed_out:
+            self.timed_out = True
+            self.events.append({"t": k * self.dt, "tick": k, "event": "command_timeout", "frames": lost})
+        elif not lost and self.timed_out:
+            self.timed_out = False
+            self.events.append({"t": k * self.dt, "tick": k, "event": "command_restored"})
+
+    def _take_other(self, msg: can.Message) -> None:
+        """A frame the PWM kernel does not take (STATUS, ignored or unknown IDs, a wrong format): the
+        receiver's own rules."""
+        values = self.rx.check(msg)
+        if values is not None:
+            self._on_other(msg.arbitration_id, values)
+
+    def _step_compiled(self, k: int, timeout: float, sync: bool) -> bool:
+        """:meth:`step` through the compiled kernels (:mod:`hil.nodekernel`), frame for frame the same.
+        The receiver keeps the PWM frames' counters in the kernels' state (``last_cmd_tick`` is not kept:
+        the tick of a frame's last accepted one is that state's)."""
+        take, drive, _ = self._kernels
+        got, rxs, cmd, stats, rows = self._got, self._rxs, self.command, self._pwm_stats, self._pwm_row
+        got[:] = -1
+        expected = k if sync else -1
+        done = [False]
+
+        def on_frame(msg: can.Message) -> None:
+            i = rows.get(msg.arbitration_id)
+            if i is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+                self._take_other(msg)
+                return
+            code = take(msg.data, msg.dlc, i, k, expected, rxs, cmd, got)
+            if code >= nodekernel.TAKE_COMPLETE:
+                code -= nodekernel.TAKE_COMPLETE
+                done[0] = True
+            stats[i][nodekernel.PWM_TAKE_CODES[code]] += 1
+
+        complete = _poll(self.bus, timeout, on_frame, lambda: done[0])
+        if not complete:
+            self.missed += 1
+        r = int(drive(got, rxs, k, self.cmd_timeout, self.safe_drive, cmd, self._out, self.record_drive,
+                      self.state, self.plant.coef, self.work, self._pdir, self.inv_tbprd, self.counts))
+        self.heard = bool(r & 1)
+        lost = r >> 1
+        if bool(lost) != self.timed_out:
+            self._timeouts(k, [self._pwm_name[fid] for f, fid in enumerate(self._pwm) if lost >> f & 1])
         return complete

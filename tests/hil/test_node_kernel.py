@@ -1,11 +1,13 @@
-"""The firmware node's compiled period (hil/nodekernel.py) against the interpreted one it replaces.
+"""The nodes' compiled periods (hil/nodekernel.py) against the interpreted ones they replace.
 
 The receiver (hil.protocol.Receiver) and the frame codec are the reference; the kernels are their compiled
 twin. Each property drives two firmware nodes, one of each kind, with the same random stream of frames
 (valid, with a wrong counter, replayed, with a bit flipped, of a wrong length or format, from other IDs,
 CLEAR_FAULT with a right or wrong key, jumping counts, junk with a valid checksum) and checks after every
 period that both counted the same, moved the same counts, ran the ISR into the same state and sent the same
-frames, byte for byte.
+frames, byte for byte. The plant node's properties do the same with PWM frames (also with compare values
+above TBPRD, unknown driver states, STATUS frames and gaps past the command timeout): the same counters,
+commands, driver state, plant state, encoder faults and ENCODER frames.
 """
 
 from __future__ import annotations
@@ -79,6 +81,30 @@ def _message(fid: int, data: bytes | bytearray, **flags: object) -> can.Message:
                        check=False, **flags)
 
 
+SPOILT = ("bitflip", "length", "dlc", "short", "extended", "remote", "error", "fd", "junk")
+
+
+def _spoilt(kind: str, fid: int, data: bytearray, p: int) -> can.Message:
+    """A frame of ``fid`` made from the genuine payload ``data`` as ``kind`` of :data:`SPOILT` (``p``: where
+    or how much): a bit flipped, a wrong length or DLC, the right DLC on fewer bytes, a wrong format, or
+    junk with a valid checksum."""
+    if kind == "bitflip":
+        data[p % len(data)] ^= 1 << (p % 8)
+        return _message(fid, data)
+    if kind == "length":
+        return _message(fid, data[: p % len(data)] if p % 2 else data + b"\0")
+    if kind == "dlc":
+        return _message(fid, data, dlc=p % 9 if p % 9 != len(data) else 0)
+    if kind == "short":  # the right DLC on fewer data bytes
+        return _message(fid, data[: p % len(data)], dlc=len(data))
+    if kind == "junk":
+        payload = (p & 0xFFFFFFFFFFFFFF).to_bytes(7, "little")[: len(data) - 1]
+        return _message(fid, payload + bytes((frame_checksum(fid, payload),)))
+    flag = {"extended": "is_extended_id", "remote": "is_remote_frame", "error": "is_error_frame",
+            "fd": "is_fd"}[kind]
+    return _message(fid, data, **{flag: True})
+
+
 KINDS = ("valid", "counter", "previous", "replay", "bitflip", "length", "dlc", "short", "extended", "remote",
          "error", "fd", "foreign", "pwm", "status", "clear", "clear_bad_key", "jump", "junk")
 
@@ -146,19 +172,8 @@ class Stream:
                 msg = self.genuine(i, self.previous)
             elif kind == "replay":
                 msg = self.history[p % len(self.history)] if self.history else good
-            elif kind == "bitflip":
-                data[p % len(data)] ^= 1 << (p % 8)
-                msg = _message(fid, data)
-            elif kind == "length":
-                msg = _message(fid, data[: p % len(data)] if p % 2 else data + b"\0")
-            elif kind == "dlc":
-                msg = _message(fid, data, dlc=p % 9 if p % 9 != len(data) else 0)
-            elif kind == "short":  # the right DLC on fewer data bytes
-                msg = _message(fid, data[: p % len(data)], dlc=len(data))
-            elif kind in ("extended", "remote", "error", "fd"):
-                flag = {"extended": "is_extended_id", "remote": "is_remote_frame", "error": "is_error_frame",
-                        "fd": "is_fd"}[kind]
-                msg = _message(fid, data, **{flag: True})
+            elif kind in SPOILT:
+                msg = _spoilt(kind, fid, data, p)
             elif kind in ("foreign", "pwm", "status"):
                 fid = {"foreign": p % 0x7FF, "pwm": PWM_ID, "status": STATUS_ID}[kind]
                 msg = _message(fid, bytes(range(p % 9)))
@@ -168,9 +183,8 @@ class Stream:
                 msg = _message(CLEAR_FAULT_ID, payload + bytes((frame_checksum(CLEAR_FAULT_ID, payload),)))
             elif kind == "jump":
                 msg = self.genuine(i, k, offset=p if abs(p) > 20 else p * self.limits[0] + p % 3 - 1)
-            else:  # junk with a valid checksum
-                payload = (p & 0xFFFFFFFFFFFFFF).to_bytes(7, "little")[: len(data) - 1]
-                msg = _message(fid, payload + bytes((frame_checksum(fid, payload),)))
+            else:
+                raise AssertionError(kind)
             out.append(msg)
         self.history.extend(out)
         return out
@@ -310,3 +324,202 @@ def test_a_can_run_uses_the_compiled_period_without_compiling_in_the_loop() -> N
     assert fwn.compiled and res.summary["frames"]["received"]["firmware"]["ENCODER"]["ok"] == 50
     assert [len(kernel.signatures) for kernel in fwn._kernels] == [1, 1]
     assert not any(isinstance(kernel._cache, NullCache) for kernel in fwn._kernels)
+
+
+# ------------------------------------------------------------------------------------------------------
+# The plant node's compiled period: its PWM checks, the driver's command, the plant step and the ENCODER
+# payloads, against the interpreted receiver, codec and node.
+
+PLANTS = ("2dof", "dh3dof")
+PLANT_KINDS = ("valid", "counter", "previous", "replay", "bitflip", "length", "dlc", "short", "extended",
+               "remote", "error", "fd", "foreign", "encoder", "status", "clear", "compare", "tbprd",
+               "drive_bad", "junk")
+CMD_TIMEOUT = 3  # periods: the idle gaps drawn below cross it
+
+
+@cache
+def _plant(name: str):
+    """(plant parameters, board, TBPRD) of a plant node under test."""
+    fw = _firmware("pid-fixed" if name == "2dof" else name)
+    if name == "2dof":
+        from plant.robot import PlantParams
+
+        return PlantParams.default(), fw.io.board, fw.tbprd
+    return load_system(ARMS_DIR / "dh3dof.toml").arm, fw.io.board, fw.tbprd
+
+
+def _plant_pair(name: str, faults: tuple = ()) -> tuple:
+    from hil.faults import SensorFaults
+    from hil.nodes import PlantNode
+
+    params, board, tbprd = _plant(name)
+    nodes = tuple(PlantNode(ListBus(), params, tbprd, n_record=64, cmd_timeout_ticks=CMD_TIMEOUT, board=board,
+                            sensor_faults=SensorFaults(faults, seed=7) if faults else None, compiled=c)
+                  for c in (False, True))
+    assert not nodes[0].compiled and nodes[1].compiled
+    return nodes
+
+
+# A command: per joint (compare as a fraction of TBPRD in 1/8, direction), and the driver state.
+command = st.tuples(st.lists(st.tuples(st.integers(0, 8), st.integers(0, 1)), min_size=3, max_size=3),
+                    st.sampled_from((1, 1, 1, 0, 2)))
+plant_action = st.tuples(st.sampled_from((*PLANT_KINDS, "counter", "previous", "valid")), st.integers(0, 3),
+                         param, command)
+plant_period = st.tuples(command, st.lists(plant_action, max_size=4),
+                         st.sampled_from(("all", "all", "none", "first", "last")),
+                         st.sampled_from((1, 1, 1, 0, 2, 7, 8, 9, 15)),
+                         st.sampled_from((0, 0, 0, 1, 2, 3, 4, 9)),
+                         st.sampled_from((False,) * 7 + (True,)))
+
+
+class PwmStream:
+    """Builds each period's frames to the plant node from the drawn actions, the same for both nodes."""
+
+    def __init__(self, name: str, tbprd: int) -> None:
+        db = protocol_database(_firmware("pid-fixed" if name == "2dof" else name).n_joints)
+        self.tbprd = tbprd
+        self.pwm = joint_frames(db, "PWM")
+        self.codecs = [FrameCodec(f.message) for f in self.pwm]
+        self.enc = joint_frames(db, "ENCODER")
+        self.status = FrameCodec(db.get_message_by_frame_id(STATUS_ID))
+        self.history: list[can.Message] = []
+        self.counter = self.previous = -1
+
+    def genuine(self, i: int, counter: int, cmd: tuple, cmp: int | None = None,
+                drive: int | None = None) -> can.Message:
+        joints, drv = cmd
+        values = {"Drive": drv if drive is None else drive}
+        for j in self.pwm[i].joints:
+            eighths, direction = joints[j]
+            values[f"Cmp{j + 1}"] = eighths * self.tbprd // 8 if cmp is None else cmp
+            values[f"Dir{j + 1}"] = direction
+        msg = self.codecs[i].encode(counter=counter, **values)
+        return _message(msg.arbitration_id, msg.data)
+
+    def frames(self, k: int, cmd: tuple, actions: list, genuine: str, counter_step: int,
+               sync: bool) -> list[can.Message]:
+        self.previous = self.counter
+        self.counter = k if sync else self.counter + counter_step
+        n = len(self.pwm)
+        rows = {"all": range(n), "none": (), "first": (0,), "last": (n - 1,)}[genuine]
+        out = [self.genuine(i, self.counter, cmd) for i in rows]
+        for kind, i, p, other in actions:
+            i %= n
+            fid = self.pwm[i].frame_id
+            good = self.genuine(i, self.counter, other)
+            data = bytearray(good.data)
+            if kind == "valid":
+                msg = good
+            elif kind == "counter":
+                msg = self.genuine(i, p, other)
+            elif kind == "previous":
+                msg = self.genuine(i, self.previous, other)
+            elif kind == "replay":
+                msg = self.history[p % len(self.history)] if self.history else good
+            elif kind in SPOILT:
+                msg = _spoilt(kind, fid, data, p)
+            elif kind in ("foreign", "encoder", "clear"):
+                fid = {"foreign": p % 0x7FF, "encoder": self.enc[i % len(self.enc)].frame_id,
+                       "clear": CLEAR_FAULT_ID}[kind]
+                msg = _message(fid, bytes(range(p % 9)))
+            elif kind == "status":  # a valid STATUS frame (logged), or one whose counter repeats
+                s = self.status.encode(counter=p, State=p % 256, FaultFlags=i, Overruns=abs(p) % 65536)
+                msg = _message(STATUS_ID, s.data)
+            elif kind in ("compare", "tbprd"):  # a compare value above TBPRD (refused), or at it (taken)
+                above = (1 + abs(p) % 100) * (kind == "compare")
+                msg = self.genuine(i, self.counter, other, cmp=self.tbprd + above)
+            elif kind == "drive_bad":
+                msg = self.genuine(i, self.counter, other, drive=3)
+            else:
+                raise AssertionError(kind)
+            out.append(msg)
+        self.history.extend(out)
+        return out
+
+
+def _last_command_ticks(node) -> list[int]:
+    if not node.compiled:
+        return list(node.last_cmd_tick.values())
+    rx = node._rxs
+    return [int(t) if c >= 0 else -1
+            for c, t in zip(rx[:, nodekernel.RX_LAST_COUNTER], rx[:, nodekernel.RX_LAST_TICK], strict=True)]
+
+
+def _assert_same_plant(ref, fast, k: int) -> None:
+    assert fast.rx.stats == ref.rx.stats, k
+    for name in ("heard", "missed", "events", "sent", "timed_out", "status_log"):
+        assert getattr(fast, name) == getattr(ref, name), (name, k)
+    assert _last_command_ticks(fast) == _last_command_ticks(ref), k
+    for a, b in ((fast.command, ref.command), (fast._out, ref._out), (fast.state, ref.state),
+                 (fast.work, ref.work), (fast._pdir, ref._pdir), (fast.counts, ref.counts),
+                 (fast.record_q, ref.record_q), (fast.record_counts, ref.record_counts),
+                 (fast.record_drive, ref.record_drive)):
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
+    assert fast.bus.sent == ref.bus.sent, k
+    assert [c.counter for c, _ in fast._tx_enc] == [c.counter for c, _ in ref._tx_enc], k
+
+
+@pytest.mark.parametrize("name", PLANTS)
+@settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@given(periods=st.lists(plant_period, min_size=1, max_size=40), sync=st.booleans(),
+       noisy=st.booleans())
+@example(periods=[(([(8, 1)] * 3, 1), [("tbprd", 0, 0, ([(0, 0)] * 3, 2))], "all", 1, 4, False)] * 2,
+         sync=True, noisy=False)  # a compare at TBPRD is taken; a gap past the timeout, then restored
+def test_compiled_plant_period_equals_the_interpreted_one(name: str, periods: list, sync: bool,
+                                                          noisy: bool) -> None:
+    from hil.faults import SensorFault
+
+    faults = (SensorFault("noise", 0, 0.0, 0.02, sigma_counts=3.0), SensorFault("stuck", 1, 0.01, 0.03)) \
+        if noisy else ()
+    ref, fast = _plant_pair(name, faults)
+    stream = PwmStream(name, ref.tbprd)
+    k = 0
+    for node in (ref, fast):
+        node.prepare_sample(0)
+    for cmd, actions, genuine, counter_step, idle, flip in periods:
+        mode = sync != flip
+        frames = stream.frames(k, cmd, actions, genuine, counter_step, mode)
+        for node in (ref, fast):
+            node.bus.queue.extend(_copy(m) for m in frames)
+        for _ in range(1 + idle):
+            for node in (ref, fast):
+                node.publish()
+            assert fast.step(k, 0.0, mode) == ref.step(k, 0.0, mode), k
+            for node in (ref, fast):
+                node.prepare_sample(k + 1)
+            _assert_same_plant(ref, fast, k)
+            assert [bytes(m.data) for m in fast.bus.queue] == [bytes(m.data) for m in ref.bus.queue]
+            k += 1
+
+
+def test_the_plant_kernels_cover_every_protocol_the_twin_generates_and_compile_before_the_loop() -> None:
+    """The compiled plant period covers the study's arm and the generated protocols (checked through the
+    layout with the plant's receiver), refuses compiled=True where it cannot run, and a CAN run takes it
+    with one signature per kernel (compiled before the clock starts) and a disk cache."""
+    from numba.core.caching import NullCache
+
+    from firmware.isr import isr_layout
+    from hil.canrun import run_can
+    from hil.nodes import PlantNode, _pwm_index, _pwm_signals
+
+    for n in (1, 2, 3, 4, 5, 6):  # the ISR's joints (firmware.isr.isr_layout)
+        db = protocol_database(n)
+        pwm = joint_frames(db, "PWM")
+        rx = Receiver(db, accept=[f.name for f in pwm])
+        out = isr_layout(n).pwm  # the plant node's command layout and sources, as it builds them
+        signals = [_pwm_signals(f, out) for f in pwm]
+        drive = out.index("drive")
+        def source(i: int, signal: str, signals: list = signals, drive: int = drive) -> int | None:
+            return _pwm_index(signals[i], drive, signal)
+
+        assert nodekernel.layout(joint_frames(db, "ENCODER"), pwm, rx, source), n
+    res = run_can(make_firmware("pid", "fixed"), seconds=0.05, interface="inproc", channel="plant-kernel-run")
+    pln = res.extra["plant"]
+    assert pln.compiled and res.summary["frames"]["received"]["plant"]["PWM"]["ok"] == 50
+    assert [len(kernel.signatures) for kernel in pln._kernels] == [1, 1, 1]
+    assert not any(isinstance(kernel._cache, NullCache) for kernel in pln._kernels)
+    with pytest.raises(ValueError, match="k = -1"):
+        pln.step(-1)
+    params, board, tbprd = _plant("2dof")
+    with pytest.raises(ValueError, match="compiled = 'no'"):
+        PlantNode(ListBus(), params, tbprd, compiled="no")
