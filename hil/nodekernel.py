@@ -29,8 +29,8 @@ which protocols the kernels cover; a node on any other falls back to the referen
 
 State (``rx``, int64 ``[frames, RX_COLUMNS]``, one row per frame the node takes: ENCODER for the firmware,
 PWM for the plant): the last accepted counter (-1: none yet), its tick, the counter window
-(:meth:`hil.protocol.Receiver.counter_window`, capped at :data:`NO_RESYNC`), and (firmware) the tick and
-counter of the frame accepted for the period's sample (-1: none).
+(:meth:`hil.protocol.Receiver.counter_window`, capped at :data:`NO_RESYNC`), and the tick and counter of the
+frame accepted for the period's sample (-1: none; the plant's rows: :data:`RX_COMMAND_TICK`).
 """
 
 from __future__ import annotations
@@ -55,6 +55,10 @@ from hil.protocol import (
 
 RX_LAST_COUNTER, RX_LAST_TICK, RX_WINDOW, RX_FRESH_TICK, RX_FRESH_COUNTER = range(5)
 RX_COLUMNS = 5
+RX_COMMAND_TICK = RX_FRESH_TICK
+"""The plant's rows keep in this column the tick of the frame's last command taken (-1: none yet), the
+driver's command timeout's clock; a PWM frame the plant only checks while it waits for its peer
+(:meth:`hil.nodes.PlantNode.await_peer`) takes a counter slot but no command."""
 
 NO_RESYNC = 1 << 62
 """The counter window of a message that never resyncs (:meth:`hil.protocol.Receiver.counter_window`
@@ -81,7 +85,7 @@ def _crc_table() -> np.ndarray:
 
 @dataclass(frozen=True)
 class NodeLayout:
-    """Where the firmware node's frames keep their signals, as the kernels read and write them.
+    """Where a node's ENCODER and PWM frames keep their signals, as the kernels read and write them.
 
     Attributes
     ----------
@@ -99,8 +103,9 @@ class NodeLayout:
         int64 ``[frames]``: each PWM frame's payload bytes.
     pwm_fields : ndarray
         int64 ``[frames, fields, 5]``: per field of a PWM frame but its checksum ``(source, shift, mask, lo,
-        hi)``: its source (an index of ``pwm_out``, or :data:`SOURCE_COUNTER`), its place, and the raw range
-        a value must be in (the DBC's, as :class:`hil.protocol.FrameCodec` checks it); source -2: unused.
+        hi)``: its source (an index of ``pwm_out``, or :data:`SOURCE_COUNTER`: the value the firmware sends
+        and the plant takes), its place, and the raw range a value must be in (the DBC's, as
+        :class:`hil.protocol.FrameCodec` checks it); source -2: unused.
     id_bytes : ndarray
         int64 ``[enc + pwm frames, 2]``: each frame ID's two checksum bytes (little-endian), ENCODER first.
     """
@@ -126,16 +131,36 @@ def _little_fields(codec: RawCodec | None) -> dict[str, tuple[int, int, int]] | 
     return fields
 
 
+def _ranged(frame: JointFrame) -> list[tuple[str, int]]:
+    """The signals of ``frame`` whose every value the kernels write or take unchecked, and their bits
+    (negative: signed): the 4-bit counter, and an ENCODER frame's counts."""
+    counts = [(s.name, -s.length) for s in frame.message.signals if s.name.startswith("Count")
+              and s.name != "Counter"]
+    return [("Counter", 4), *counts]
+
+
+def _full_range(signal, bits: int) -> bool:
+    """Whether ``signal``'s DBC range holds every raw value of ``bits`` bits (negative: signed)."""
+    n = abs(bits)
+    lo, hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if bits < 0 else (0, (1 << n) - 1)
+    if signal.length != n or signal.scale != 1 or signal.offset != 0:
+        return False
+    return ((signal.minimum is None or signal.minimum <= lo)
+            and (signal.maximum is None or signal.maximum >= hi))
+
+
 def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Receiver,
            pwm_source: Callable[[int, str], int | None]) -> NodeLayout | None:
     """The kernels' view of a protocol's ENCODER and PWM frames, or ``None`` when they cannot run it.
 
     Covered: standard 11-bit IDs, frames of at most 8 bytes that :func:`hil.protocol.compile_raw_codec`
-    compiles with little-endian signals; ENCODER frames of exactly ``Count<j>`` (24 bits, signed) for their
-    joints, a 4-bit ``Counter`` and the last-byte ``Checksum``, which the receiver decodes raw; PWM frames
-    of exactly ``Drive``, ``Cmp<j>`` and ``Dir<j>`` for their own joints (each unsigned, with its DBC range
-    inside its bits), ``Counter`` and the last-byte ``Checksum``. That is the study's DBC and every one
-    :mod:`hil.dbcgen` generates.
+    compiles with little-endian signals; ENCODER frames of exactly ``Count<j>`` (24 bits, signed, its DBC
+    range the whole 24 bits) for their joints, a 4-bit ``Counter`` and the last-byte ``Checksum``; PWM
+    frames of exactly ``Drive``, ``Cmp<j>`` and ``Dir<j>`` for their own joints (each unsigned, with its DBC
+    range inside its bits), ``Counter`` and the last-byte ``Checksum``; every counter's DBC range 0..15; and
+    a receiver that accepts every frame of one of the two families (the node takes those: ENCODER for the
+    firmware, PWM for the plant) and decodes every frame it accepts raw. That is the study's DBC and every
+    one :mod:`hil.dbcgen` generates.
 
     Parameters
     ----------
@@ -144,14 +169,18 @@ def layout(enc: Sequence[JointFrame], pwm: Sequence[JointFrame], receiver: Recei
     receiver : Receiver
         The node's receiver (its counter window per message, and whether it decodes a message raw).
     pwm_source : callable
-        ``(PWM frame's index in pwm, signal name)`` -> the index in the ISR's ``pwm_out`` that the node
-        sends in that signal of that frame, or ``None`` when it sends none there.
+        ``(PWM frame's index in pwm, signal name)`` -> the index in the ISR's ``pwm_out`` layout that the
+        signal of that frame carries (the firmware sends it, the plant takes it), or ``None`` for none.
     """
     if any(not 0 <= f.frame_id <= 0x7FF or f.message.is_extended_frame for f in (*enc, *pwm)):
         return None
-    accepted = [f.name for f in (*enc, *pwm) if f.name in receiver.compiled]
-    if not accepted or any(receiver.compiled[name] is None for name in accepted):
+    if not any(all(f.name in receiver.compiled for f in family) for family in (enc, pwm)):
+        return None  # the node takes one family through the kernels, so its receiver accepts all of it
+    if any(receiver.compiled[f.name] is None for f in (*enc, *pwm) if f.name in receiver.compiled):
         return None  # the kernels read raw values, as the receiver decodes the frames it acts on
+    if not all(_full_range(f.message.get_signal_by_name(name), bits)
+               for f in (*enc, *pwm) for name, bits in _ranged(f)):
+        return None  # a narrower DBC range than the bits: the codec would refuse a value the kernel writes
     slots = max(len(f.joints) for f in enc)
     enc_counts = np.full((len(enc), slots, 4), -1, np.int64)
     enc_counter = np.zeros((len(enc), 3), np.int64)
@@ -433,7 +462,7 @@ def _pwm_take_kernel(pwm_length: bytes, pwm_fields: bytes, fields_shape: tuple, 
     c_ok, c_compare, c_drive = 0, PWM_TAKE_CODES.index("compare"), PWM_TAKE_CODES.index("drive")
     complete = TAKE_COMPLETE
 
-    def take(data, dlc, i, tick, expected, rx, cmd, got):
+    def take(data, dlc, i, tick, expected, rx, cmd, got, command):
         code, x, c, periods = _receive(data, dlc, lengths[i], idb[n_enc + i, 0], idb[n_enc + i, 1], table,
                                        counter_f[i], rx[i], tick, expected)
         if code != c_ok:
@@ -452,6 +481,9 @@ def _pwm_take_kernel(pwm_length: bytes, pwm_fields: bytes, fields_shape: tuple, 
             return c_drive
         rx[i, RX_LAST_COUNTER] = c
         rx[i, RX_LAST_TICK] = tick
+        if not command:
+            return c_ok
+        rx[i, RX_COMMAND_TICK] = tick
         for s in range(n_fields):
             source = fields[i, s, 0]
             if source >= 0 and source != drive_index:
@@ -485,11 +517,12 @@ def make_pwm_take(lay: NodeLayout, tbprd: int, drive_index: int, cmp_indices: Se
     Returns
     -------
     callable
-        ``take(data, dlc, i, tick, expected, rx, cmd, got) -> code`` (:data:`PWM_TAKE_CODES`, plus
-        :data:`TAKE_COMPLETE` when every PWM frame was accepted in the period): ``i`` the frame's row in
-        ``rx``, ``expected`` as :func:`make_take`'s; when accepted, its compare values and direction pins
-        are written into ``cmd`` (``pwm_out`` layout) and its driver state into ``got[i]`` (-1: no frame of
-        that row accepted this period).
+        ``take(data, dlc, i, tick, expected, rx, cmd, got, command) -> code`` (:data:`PWM_TAKE_CODES`,
+        plus :data:`TAKE_COMPLETE` when every PWM frame was accepted in the period): ``i`` the frame's row
+        in ``rx``, ``expected`` as :func:`make_take`'s; when accepted and ``command``, its compare values
+        and direction pins are written into ``cmd`` (``pwm_out`` layout), its driver state into ``got[i]``
+        (-1: no frame of that row accepted this period) and ``tick`` into its :data:`RX_COMMAND_TICK`;
+        without ``command`` (a frame seen while waiting for the peer) it only takes its counter slot.
     """
     is_cmp = np.zeros(max(int(lay.pwm_fields[:, :, 0].max()), *cmp_indices) + 1, np.int64)
     is_cmp[list(cmp_indices)] = 1
@@ -515,8 +548,7 @@ def _drive_kernel(plant_step, n_pwm: int, drive_index: int, rank: tuple[int, ...
             cmd[drive_index] = best
         lost = 0
         for f in range(n_pwm):
-            last = rx[f, RX_LAST_TICK] if rx[f, RX_LAST_COUNTER] >= 0 else -1
-            if k - last > cmd_timeout:
+            if k - rx[f, RX_COMMAND_TICK] > cmd_timeout:
                 lost |= 1 << f
         for i in range(cmd.shape[0]):
             out[i] = cmd[i]
@@ -549,9 +581,10 @@ def make_drive(plant_step: Callable, lay: NodeLayout, drive_index: int, rank: Ma
     callable
         ``drive(got, rx, k, cmd_timeout, safe_drive, cmd, out, record_drive, state, coef, work, pdir,
         inv_tbprd, counts) -> 2 * lost + heard``: the driver state of the period's frames into ``cmd``;
-        ``lost``, the bit mask of the PWM frames whose last accepted one is more than ``cmd_timeout``
-        periods before ``k`` (the driver then applies ``safe_drive``); ``heard``, whether any frame was
-        accepted; ``out`` gets what the plant steps on, recorded in ``record_drive[k]`` when inside it.
+        ``lost``, the bit mask of the PWM frames whose last command taken (:data:`RX_COMMAND_TICK`) is
+        more than ``cmd_timeout`` periods before ``k`` (the driver then applies ``safe_drive``);
+        ``heard``, whether any frame was accepted; ``out`` gets what the plant steps on, recorded in
+        ``record_drive[k]`` when inside it.
     """
     ranks = [-1] * (max(rank) + 1)
     for state, r in rank.items():

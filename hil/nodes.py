@@ -656,7 +656,7 @@ class PlantNode:
         self.command = np.zeros(len(layout), np.int64)
         self.command[self._drive] = self.safe_drive  # no command yet
         self._out = self.command.copy()  # what the plant step gets: the command, or the safe state
-        self.last_cmd_tick = dict.fromkeys(self._pwm, -1)  # per PWM frame ID
+        self._last_cmd_tick = dict.fromkeys(self._pwm, -1)  # per PWM frame ID (the reference path's)
         self.timed_out = False
         self.heard = False
         self._enc_names = _names(enc)
@@ -685,6 +685,15 @@ class PlantNode:
         """Whether each period runs through the compiled kernels (:mod:`hil.nodekernel`)."""
         return self._kernels is not None
 
+    @property
+    def last_cmd_tick(self) -> dict[int, int]:
+        """Per PWM frame ID, the period of its last command taken (-1: none yet): the command timeout's
+        clock (a copy)."""
+        if self._kernels is None:
+            return dict(self._last_cmd_tick)
+        ticks = self._rxs[:, nodekernel.RX_COMMAND_TICK]
+        return {fid: int(t) for fid, t in zip(self._pwm, ticks, strict=True)}
+
     def _setup_kernels(self, lay: nodekernel.NodeLayout) -> None:
         """Build the compiled period (its state beside the reference's) and compile it now, on scratch
         state (see FirmwareNode)."""
@@ -697,7 +706,7 @@ class PlantNode:
         drive = nodekernel.make_drive(self.plant.step, lay, self._drive, _DRIVE_RANK)
         encode = nodekernel.make_encode(lay)
         n = int(lay.pwm_length[0])
-        take(bytearray(n), n, 0, 0, -1, self._rxs.copy(), self.command.copy(), self._got.copy())
+        take(bytearray(n), n, 0, 0, -1, self._rxs.copy(), self.command.copy(), self._got.copy(), True)
         drive(self._got.copy(), self._rxs.copy(), 0, self.cmd_timeout, self.safe_drive, self.command.copy(),
               self._out.copy(), self.record_drive[:0], self.state.copy(), self.plant.coef, self.work.copy(),
               self._pdir.copy(), self.inv_tbprd, self.counts.copy())
@@ -744,6 +753,9 @@ class PlantNode:
         seen = []
 
         def take(msg: can.Message) -> None:
+            if self._kernels is not None and self._kernel_row(msg) is not None:
+                self._take_compiled(msg, self.rx.tick, -1, False)  # a command only counts once stepping
+                return
             values = self.rx.check(msg)
             if values is not None and msg.arbitration_id == STATUS_ID:
                 self._on_other(STATUS_ID, values)
@@ -811,7 +823,7 @@ class PlantNode:
                 cmd[i_cmp] = values[cmp_name]
                 cmd[i_dir] = values[dir_name]
             got[fid] = values["Drive"]
-            self.last_cmd_tick[fid] = k
+            self._last_cmd_tick[fid] = k
 
         complete = _poll(self.bus, timeout, take, lambda: len(got) == len(self._pwm))
         if not complete:
@@ -819,7 +831,7 @@ class PlantNode:
         if got:
             self.heard = True
             cmd[self._drive] = max(got.values(), key=_DRIVE_RANK.__getitem__)
-        self._timeouts(k, [self._pwm_name[fid] for fid, t in self.last_cmd_tick.items()
+        self._timeouts(k, [self._pwm_name[fid] for fid, t in self._last_cmd_tick.items()
                            if k - t > self.cmd_timeout])
         out = self._out
         out[:] = cmd
@@ -847,26 +859,37 @@ class PlantNode:
         if values is not None:
             self._on_other(msg.arbitration_id, values)
 
+    def _kernel_row(self, msg: can.Message) -> int | None:
+        """The row in the kernels' state of a PWM frame they take, or None (any other frame)."""
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+            return None  # the receiver's own rules: a wrong format
+        return self._pwm_row.get(msg.arbitration_id)
+
+    def _take_compiled(self, msg: can.Message, tick: int, expected: int, command: bool) -> bool:
+        """One PWM frame through the compiled check (counted); with ``command`` its command is taken.
+        Returns whether it completed the period's commands."""
+        i = self._pwm_row[msg.arbitration_id]
+        code = self._kernels[0](msg.data, msg.dlc, i, tick, expected, self._rxs, self.command, self._got,
+                                command)
+        complete = code >= nodekernel.TAKE_COMPLETE
+        self._pwm_stats[i][nodekernel.PWM_TAKE_CODES[code - nodekernel.TAKE_COMPLETE * complete]] += 1
+        return complete
+
     def _step_compiled(self, k: int, timeout: float, sync: bool) -> bool:
         """:meth:`step` through the compiled kernels (:mod:`hil.nodekernel`), frame for frame the same.
-        The receiver keeps the PWM frames' counters in the kernels' state (``last_cmd_tick`` is not kept:
-        the tick of a frame's last accepted one is that state's)."""
-        take, drive, _ = self._kernels
-        got, rxs, cmd, stats, rows = self._got, self._rxs, self.command, self._pwm_stats, self._pwm_row
+        The kernels' state holds the PWM frames' counters and command ticks (the receiver's own counters
+        of them are not kept on this path)."""
+        drive = self._kernels[1]
+        got, rxs, cmd = self._got, self._rxs, self.command
         got[:] = -1
         expected = k if sync else -1
         done = [False]
 
         def on_frame(msg: can.Message) -> None:
-            i = rows.get(msg.arbitration_id)
-            if i is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+            if self._kernel_row(msg) is None:
                 self._take_other(msg)
-                return
-            code = take(msg.data, msg.dlc, i, k, expected, rxs, cmd, got)
-            if code >= nodekernel.TAKE_COMPLETE:
-                code -= nodekernel.TAKE_COMPLETE
+            elif self._take_compiled(msg, k, expected, True):
                 done[0] = True
-            stats[i][nodekernel.PWM_TAKE_CODES[code]] += 1
 
         complete = _poll(self.bus, timeout, on_frame, lambda: done[0])
         if not complete:

@@ -13,6 +13,7 @@ commands, driver state, plant state, encoder faults and ENCODER frames.
 from __future__ import annotations
 
 import collections
+import copy
 import math
 from functools import cache
 
@@ -334,7 +335,6 @@ PLANTS = ("2dof", "dh3dof")
 PLANT_KINDS = ("valid", "counter", "previous", "replay", "bitflip", "length", "dlc", "short", "extended",
                "remote", "error", "fd", "foreign", "encoder", "status", "clear", "compare", "tbprd",
                "drive_bad", "junk")
-CMD_TIMEOUT = 3  # periods: the idle gaps drawn below cross it
 
 
 @cache
@@ -348,13 +348,14 @@ def _plant(name: str):
     return load_system(ARMS_DIR / "dh3dof.toml").arm, fw.io.board, fw.tbprd
 
 
-def _plant_pair(name: str, faults: tuple = ()) -> tuple:
+def _plant_pair(name: str, faults: tuple = (), cmd_timeout: int = 3, safe_state: str = "brake") -> tuple:
     from hil.faults import SensorFaults
     from hil.nodes import PlantNode
 
     params, board, tbprd = _plant(name)
-    nodes = tuple(PlantNode(ListBus(), params, tbprd, n_record=64, cmd_timeout_ticks=CMD_TIMEOUT, board=board,
-                            sensor_faults=SensorFaults(faults, seed=7) if faults else None, compiled=c)
+    nodes = tuple(PlantNode(ListBus(), params, tbprd, n_record=64, cmd_timeout_ticks=cmd_timeout, board=board,
+                            sensor_faults=SensorFaults(faults, seed=7) if faults else None,
+                            safe_state=safe_state, compiled=c)
                   for c in (False, True))
     assert not nodes[0].compiled and nodes[1].compiled
     return nodes
@@ -437,19 +438,11 @@ class PwmStream:
         return out
 
 
-def _last_command_ticks(node) -> list[int]:
-    if not node.compiled:
-        return list(node.last_cmd_tick.values())
-    rx = node._rxs
-    return [int(t) if c >= 0 else -1
-            for c, t in zip(rx[:, nodekernel.RX_LAST_COUNTER], rx[:, nodekernel.RX_LAST_TICK], strict=True)]
-
-
 def _assert_same_plant(ref, fast, k: int) -> None:
     assert fast.rx.stats == ref.rx.stats, k
     for name in ("heard", "missed", "events", "sent", "timed_out", "status_log"):
         assert getattr(fast, name) == getattr(ref, name), (name, k)
-    assert _last_command_ticks(fast) == _last_command_ticks(ref), k
+    assert fast.last_cmd_tick == ref.last_cmd_tick, k
     for a, b in ((fast.command, ref.command), (fast._out, ref._out), (fast.state, ref.state),
                  (fast.work, ref.work), (fast._pdir, ref._pdir), (fast.counts, ref.counts),
                  (fast.record_q, ref.record_q), (fast.record_counts, ref.record_counts),
@@ -462,16 +455,22 @@ def _assert_same_plant(ref, fast, k: int) -> None:
 @pytest.mark.parametrize("name", PLANTS)
 @settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(periods=st.lists(plant_period, min_size=1, max_size=40), sync=st.booleans(),
-       noisy=st.booleans())
+       noisy=st.booleans(), await_first=st.booleans(), cmd_timeout=st.sampled_from((1, 3, 3, 20)),
+       safe_state=st.sampled_from(("brake", "coast")))
 @example(periods=[(([(8, 1)] * 3, 1), [("tbprd", 0, 0, ([(0, 0)] * 3, 2))], "all", 1, 4, False)] * 2,
-         sync=True, noisy=False)  # a compare at TBPRD is taken; a gap past the timeout, then restored
-def test_compiled_plant_period_equals_the_interpreted_one(name: str, periods: list, sync: bool,
-                                                          noisy: bool) -> None:
+         sync=True, noisy=False, await_first=False, cmd_timeout=3,
+         safe_state="brake")  # a compare at TBPRD is taken; a gap past the timeout, then restored
+@example(periods=[(([(4, 0)] * 3, 1), [("status", 0, 3, ([(0, 0)] * 3, 1))], "all", 0, 0, False)] * 2,
+         sync=True, noisy=False, await_first=True, cmd_timeout=3,
+         safe_state="coast")  # PWM frames seen while waiting for the peer take their counter, no command
+def test_compiled_plant_period_equals_the_interpreted_one(name: str, periods: list, sync: bool, noisy: bool,
+                                                          await_first: bool, cmd_timeout: int,
+                                                          safe_state: str) -> None:
     from hil.faults import SensorFault
 
     faults = (SensorFault("noise", 0, 0.0, 0.02, sigma_counts=3.0), SensorFault("stuck", 1, 0.01, 0.03)) \
         if noisy else ()
-    ref, fast = _plant_pair(name, faults)
+    ref, fast = _plant_pair(name, faults, cmd_timeout, safe_state)
     stream = PwmStream(name, ref.tbprd)
     k = 0
     for node in (ref, fast):
@@ -481,6 +480,10 @@ def test_compiled_plant_period_equals_the_interpreted_one(name: str, periods: li
         frames = stream.frames(k, cmd, actions, genuine, counter_step, mode)
         for node in (ref, fast):
             node.bus.queue.extend(_copy(m) for m in frames)
+            if await_first and k == 0:  # the frames up to the first valid STATUS, while waiting for the peer
+                node.await_peer(0.002)  # (returns at the first valid STATUS frame, else after 2 ms)
+        if await_first and k == 0:
+            _assert_same_plant(ref, fast, -1)
         for _ in range(1 + idle):
             for node in (ref, fast):
                 node.publish()
@@ -493,9 +496,10 @@ def test_compiled_plant_period_equals_the_interpreted_one(name: str, periods: li
 
 
 def test_the_plant_kernels_cover_every_protocol_the_twin_generates_and_compile_before_the_loop() -> None:
-    """The compiled plant period covers the study's arm and the generated protocols (checked through the
-    layout with the plant's receiver), refuses compiled=True where it cannot run, and a CAN run takes it
-    with one signature per kernel (compiled before the clock starts) and a disk cache."""
+    """The compiled plant period covers the generated protocols (the layout with a receiver of their PWM
+    frames and the plant node's command layout) but not one whose DBC narrows a count's range below its
+    bits (the codec would refuse a count the kernel writes); a CAN run takes it with one signature per
+    kernel (compiled before the clock starts) and a disk cache; bad arguments are refused."""
     from numba.core.caching import NullCache
 
     from firmware.isr import isr_layout
@@ -513,6 +517,12 @@ def test_the_plant_kernels_cover_every_protocol_the_twin_generates_and_compile_b
             return _pwm_index(signals[i], drive, signal)
 
         assert nodekernel.layout(joint_frames(db, "ENCODER"), pwm, rx, source), n
+    narrow = copy.deepcopy(protocol_database(2))
+    narrow.get_message_by_frame_id(joint_frames(narrow, "ENCODER")[0].frame_id).get_signal_by_name(
+        "Count1").minimum = -1000
+    pwm = joint_frames(narrow, "PWM")
+    rx = Receiver(narrow, accept=[f.name for f in pwm])
+    assert nodekernel.layout(joint_frames(narrow, "ENCODER"), pwm, rx, source) is None
     res = run_can(make_firmware("pid", "fixed"), seconds=0.05, interface="inproc", channel="plant-kernel-run")
     pln = res.extra["plant"]
     assert pln.compiled and res.summary["frames"]["received"]["plant"]["PWM"]["ok"] == 50
@@ -523,3 +533,13 @@ def test_the_plant_kernels_cover_every_protocol_the_twin_generates_and_compile_b
     params, board, tbprd = _plant("2dof")
     with pytest.raises(ValueError, match="compiled = 'no'"):
         PlantNode(ListBus(), params, tbprd, compiled="no")
+
+
+def test_plant_compiled_true_refuses_a_protocol_it_does_not_cover(monkeypatch: pytest.MonkeyPatch) -> None:
+    from hil.nodes import PlantNode
+
+    params, board, tbprd = _plant("2dof")
+    monkeypatch.setattr(nodekernel, "layout", lambda *a: None)
+    with pytest.raises(ValueError, match="compiled = True"):
+        PlantNode(ListBus(), params, tbprd, compiled=True)
+    assert not PlantNode(ListBus(), params, tbprd).compiled  # the default falls back to the reference
