@@ -68,6 +68,8 @@ RECEIVE_CODES = ("ok", "dlc", "checksum", "repeated", "late", "stale")
 """The receiver's rules every take applies first, by code: accepted so far, or the rejection reason of
 :data:`hil.protocol.REASONS` it counts."""
 
+_DLC, _CHECKSUM, _REPEATED, _LATE, _STALE = range(1, len(RECEIVE_CODES))  # their codes, in the kernels
+
 TAKE_CODES = (*RECEIVE_CODES, "implausible")
 """What :func:`make_take`'s kernel returns, by code: accepted, or the rejection reason it counts."""
 
@@ -261,14 +263,14 @@ def _receive(data, dlc, n, id_lo, id_hi, table, counter_field, rx_row, tick, exp
     :data:`RECEIVE_CODES`, and when accepted so far, the payload's little-endian read, its counter and the
     periods since the frame's last accepted one (the validators' ``periods``)."""
     if dlc != n or len(data) != n:
-        return 1, 0, 0, 0
+        return _DLC, 0, 0, 0
     crc = 0xFF
     crc = table[crc ^ id_lo]
     crc = table[crc ^ id_hi]
     for b in range(n - 1):
         crc = table[crc ^ data[b]]
     if (crc ^ 0xFF) != data[n - 1]:
-        return 2, 0, 0, 0
+        return _CHECKSUM, 0, 0, 0
     x = 0  # the payload's little-endian read (bit 63 wraps to the sign; no field reads it as such)
     for b in range(n):
         x |= np.int64(data[b]) << (8 * b)
@@ -278,12 +280,12 @@ def _receive(data, dlc, n, id_lo, id_hi, table, counter_field, rx_row, tick, exp
     since = tick - rx_row[RX_LAST_TICK] if has else tick + 1
     recent = has and since < rx_row[RX_WINDOW]
     if recent and c == last:
-        return 3, x, c, 0
+        return _REPEATED, x, c, 0
     if expected >= 0:
         if c != expected % COUNTER_MOD:
-            return 4, x, c, 0
+            return _LATE, x, c, 0
     elif recent and (c - last) % COUNTER_MOD >= COUNTER_MOD // 2:
-        return 5, x, c, 0
+        return _STALE, x, c, 0
     step = (c - (last if has else -1)) % COUNTER_MOD
     return 0, x, c, max(since, step, 1)
 

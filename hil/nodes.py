@@ -670,7 +670,9 @@ class PlantNode:
         self.record_drive = np.zeros(n_record, np.int64)
         self._k = 0
         self._kernels = None
-        source = lambda frame, signal: _pwm_index(self._pwm[pwm[frame].frame_id], self._drive, signal)  # noqa: E731
+        def source(frame: int, signal: str) -> int | None:  # the command index a PWM signal is taken into
+            return _pwm_index(self._pwm[pwm[frame].frame_id], self._drive, signal)
+
         lay = nodekernel.layout(enc, pwm, self.rx, source) if compiled is not False else None
         if lay is not None:
             self._setup_kernels(lay)
