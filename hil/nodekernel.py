@@ -81,6 +81,12 @@ SOURCE_COUNTER = -1
 """Source of a PWM field that carries the frame's rolling counter (others: an index of ``pwm_out``)."""
 
 
+def _ints(packed: bytes, *shape: int) -> np.ndarray:
+    """An int64 array of ``shape`` (default flat) back from its ``tobytes()``: the factories take their
+    tables as bytes, so that ``functools.cache`` can key a kernel on them."""
+    return np.frombuffer(packed, np.int64).reshape(shape or (-1,)).copy()
+
+
 def _crc_table() -> np.ndarray:
     return np.array(CRC8_TABLE, np.int64)
 
@@ -307,10 +313,10 @@ def _seal(out, x, n, id_lo, id_hi, table):
 @cache
 def _take_kernel(enc_length: bytes, enc_counts: bytes, counts_shape: tuple, enc_counter: bytes,
                  id_bytes: bytes, jump: tuple[int, ...]):
-    lengths = np.frombuffer(enc_length, np.int64).copy()
-    fields = np.frombuffer(enc_counts, np.int64).reshape(counts_shape).copy()
-    counter_f = np.frombuffer(enc_counter, np.int64).reshape(-1, 3).copy()
-    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
+    lengths = _ints(enc_length)
+    fields = _ints(enc_counts, *counts_shape)
+    counter_f = _ints(enc_counter, -1, 3)
+    idb = _ints(id_bytes, -1, 2)
     limit = np.array(jump, np.int64)
     table = _crc_table()
     slots = fields.shape[1]
@@ -372,9 +378,9 @@ def make_take(lay: NodeLayout, jump_limit: Sequence[int]) -> Callable:
 @cache
 def _finish_kernel(isr, n_joints: int, pwm_length: bytes, pwm_fields: bytes, fields_shape: tuple,
                    id_bytes: bytes, n_enc: int):
-    lengths = np.frombuffer(pwm_length, np.int64).copy()
-    fields = np.frombuffer(pwm_fields, np.int64).reshape(fields_shape).copy()
-    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
+    lengths = _ints(pwm_length)
+    fields = _ints(pwm_fields, *fields_shape)
+    idb = _ints(id_bytes, -1, 2)
     table = _crc_table()
     n_pwm, n_fields = fields.shape[0], fields.shape[1]
     mod, u32 = COUNTER_MOD, 0xFFFFFFFF
@@ -453,12 +459,12 @@ def _pwm_counter_fields(lay: NodeLayout) -> np.ndarray:
 def _pwm_take_kernel(pwm_length: bytes, pwm_fields: bytes, fields_shape: tuple, pwm_counter: bytes,
                      id_bytes: bytes, n_enc: int, tbprd: int, drive_index: int, is_cmp: bytes,
                      drive_valid: bytes):
-    lengths = np.frombuffer(pwm_length, np.int64).copy()
-    fields = np.frombuffer(pwm_fields, np.int64).reshape(fields_shape).copy()
-    counter_f = np.frombuffer(pwm_counter, np.int64).reshape(-1, 3).copy()
-    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
-    cmp_at = np.frombuffer(is_cmp, np.int64).copy()
-    valid = np.frombuffer(drive_valid, np.int64).copy()
+    lengths = _ints(pwm_length)
+    fields = _ints(pwm_fields, *fields_shape)
+    counter_f = _ints(pwm_counter, -1, 3)
+    idb = _ints(id_bytes, -1, 2)
+    cmp_at = _ints(is_cmp)
+    valid = _ints(drive_valid)
     table = _crc_table()
     n_pwm, n_fields = fields.shape[0], fields.shape[1]
     c_ok, c_compare, c_drive = 0, PWM_TAKE_CODES.index("compare"), PWM_TAKE_CODES.index("drive")
@@ -597,10 +603,10 @@ def make_drive(plant_step: Callable, lay: NodeLayout, drive_index: int, rank: Ma
 @cache
 def _encode_kernel(enc_length: bytes, enc_counts: bytes, counts_shape: tuple, enc_counter: bytes,
                    id_bytes: bytes):
-    lengths = np.frombuffer(enc_length, np.int64).copy()
-    fields = np.frombuffer(enc_counts, np.int64).reshape(counts_shape).copy()
-    counter_f = np.frombuffer(enc_counter, np.int64).reshape(-1, 3).copy()
-    idb = np.frombuffer(id_bytes, np.int64).reshape(-1, 2).copy()
+    lengths = _ints(enc_length)
+    fields = _ints(enc_counts, *counts_shape)
+    counter_f = _ints(enc_counter, -1, 3)
+    idb = _ints(id_bytes, -1, 2)
     table = _crc_table()
     n_enc, slots = fields.shape[0], fields.shape[1]
 

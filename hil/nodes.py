@@ -218,6 +218,12 @@ def _pwm_signals(frame: JointFrame, pwm: Layout) -> tuple[tuple[str, int, str, i
                  for j in frame.joints)
 
 
+def _standard_data(msg: can.Message) -> bool:
+    """Whether ``msg`` is a classic data frame with a standard ID, the only format the kernels take (the
+    receiver counts any other as ``format``)."""
+    return not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd)
+
+
 def _check_compiled(compiled: object) -> None:
     if compiled not in (None, True, False):
         raise ValueError(f"compiled = {compiled!r}: allowed None (when covered), True, False")
@@ -418,7 +424,7 @@ class FirmwareNode:
     def _take_compiled(self, msg: can.Message, expected: int | None) -> None:
         """:meth:`_take` through the compiled check (:mod:`hil.nodekernel`) for an ENCODER frame."""
         i = self._enc_row.get(msg.arbitration_id)
-        if i is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+        if i is None or not _standard_data(msg):
             self._take(msg, expected)  # the receiver's own rules: format, other IDs, CLEAR_FAULT
             return
         code = self._kernels[0](msg.data, msg.dlc, i, self.rx.tick, -1 if expected is None else expected,
@@ -863,7 +869,7 @@ class PlantNode:
 
     def _kernel_row(self, msg: can.Message) -> int | None:
         """The row in the kernels' state of a PWM frame they take, or None (any other frame)."""
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+        if not _standard_data(msg):
             return None  # the receiver's own rules: a wrong format
         return self._pwm_row.get(msg.arbitration_id)
 
